@@ -1,0 +1,160 @@
+"""Environment throughput: jaxswarm 15v15 against JaxMARL's and mpe2's 15v15 simple_tag.
+
+Each JAX rollout is one jitted `lax.scan` of `--steps` steps over `width` vmapped envs with
+random actions and auto-reset, its observations and rewards summed so nothing is dead code.
+Compile time is measured apart from run time. mpe2 (PettingZoo, NumPy) runs one env in Python.
+
+    python experiments/bench_env.py                      # all widths, all peers
+    python experiments/bench_env.py --widths 1024 --no-mpe2
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import platform
+import time
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import tyro
+
+from jaxswarm.env import AutoReset, PursuitEvasion
+
+
+@dataclasses.dataclass(frozen=True)
+class Args:
+    widths: tuple[int, ...] = (1, 16, 64, 256, 1024, 4096)
+    steps: int = 100
+    repeats: int = 3
+    n_per_side: int = 15
+    jaxmarl: bool = True
+    mpe2: bool = True
+    mpe2_steps: int = 300
+    out: str | None = None  # optional JSON file for the figures
+
+
+def jaxswarm_rollout(n: int, width: int, steps: int) -> Callable:
+    env = AutoReset(PursuitEvasion(n_red=n, n_blue=n))
+    params = env.default_params
+
+    def run(key):
+        key, key_reset = jax.random.split(key)
+        obs, state = jax.vmap(env.reset, in_axes=(0, None))(
+            jax.random.split(key_reset, width), params
+        )
+
+        def body(carry, key):
+            state, acc = carry
+            key_act, key_step = jax.random.split(key)
+            actions = jax.random.uniform(key_act, (width, env.n_agents, 2), minval=-1, maxval=1)
+            obs, state, reward, done, info = jax.vmap(env.step, in_axes=(0, 0, 0, None))(
+                jax.random.split(key_step, width), state, actions, params
+            )
+            acc = acc + jnp.sum(obs) + jnp.sum(reward) + jnp.sum(done)
+            return (state, acc), None
+
+        (state, acc), _ = jax.lax.scan(body, (state, jnp.sum(obs)), jax.random.split(key, steps))
+        return acc
+
+    return jax.jit(run)
+
+
+def jaxmarl_rollout(n: int, width: int, steps: int) -> Callable:
+    import jaxmarl
+
+    env = jaxmarl.make(
+        "MPE_simple_tag_v3", num_good_agents=n, num_adversaries=n, action_type="Continuous"
+    )
+    agents = env.agents
+
+    def run(key):
+        key, key_reset = jax.random.split(key)
+        obs, state = jax.vmap(env.reset)(jax.random.split(key_reset, width))
+
+        def body(carry, key):
+            state, acc = carry
+            key_act, key_step = jax.random.split(key)
+            keys = jax.random.split(key_act, len(agents))
+            actions = {
+                a: jax.random.uniform(k, (width,) + env.action_space(a).shape)
+                for a, k in zip(agents, keys)
+            }
+            obs, state, reward, done, info = jax.vmap(env.step)(
+                jax.random.split(key_step, width), state, actions
+            )
+            acc = acc + sum(jnp.sum(o) for o in obs.values())
+            acc = acc + sum(jnp.sum(r) for r in reward.values()) + jnp.sum(done["__all__"])
+            return (state, acc), None
+
+        acc0 = sum(jnp.sum(o) for o in obs.values())
+        (state, acc), _ = jax.lax.scan(body, (state, acc0), jax.random.split(key, steps))
+        return acc
+
+    return jax.jit(run)
+
+
+def time_jax(make: Callable, n: int, width: int, args: Args) -> dict:
+    fn = make(n, width, args.steps)
+    t0 = time.perf_counter()
+    jax.block_until_ready(fn(jax.random.key(0)))
+    compile_s = time.perf_counter() - t0
+    best = float("inf")
+    for r in range(args.repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(jax.random.key(r + 1)))
+        best = min(best, time.perf_counter() - t0)
+    return {"compile_s": compile_s, "steps_per_s": width * args.steps / best}
+
+
+def time_mpe2(n: int, args: Args) -> float:
+    from mpe2 import simple_tag_v3
+
+    env = simple_tag_v3.parallel_env(
+        num_good=n, num_adversaries=n, max_cycles=args.steps, continuous_actions=True
+    )
+    env.reset(seed=0)
+    done_steps, t0 = 0, time.perf_counter()
+    while done_steps < args.mpe2_steps:
+        actions = {a: env.action_space(a).sample() for a in env.agents}
+        _, _, term, trunc, _ = env.step(actions)
+        done_steps += 1
+        if not env.agents or all(term.values()) or all(trunc.values()):
+            env.reset()
+    return done_steps / (time.perf_counter() - t0)
+
+
+def main(args: Args) -> None:
+    n = args.n_per_side
+    print(f"# {platform.processor() or platform.machine()}, {jax.device_count()} x "
+          f"{jax.devices()[0].device_kind}, jax {jax.__version__}; {n}v{n}, "
+          f"{args.steps}-step rollouts, best of {args.repeats}")
+    results = {"jaxswarm": {}, "jaxmarl": {}, "mpe2": None}
+    print(f"{'width':>6} {'jaxswarm steps/s':>17} {'compile s':>9} "
+          f"{'jaxmarl steps/s':>16} {'compile s':>9} {'ratio':>6}")
+    for width in args.widths:
+        ours = time_jax(jaxswarm_rollout, n, width, args)
+        results["jaxswarm"][width] = ours
+        line = f"{width:>6} {ours['steps_per_s']:>17,.0f} {ours['compile_s']:>9.1f}"
+        if args.jaxmarl:
+            peer = time_jax(jaxmarl_rollout, n, width, args)
+            results["jaxmarl"][width] = peer
+            ratio = ours["steps_per_s"] / peer["steps_per_s"]
+            line += f" {peer['steps_per_s']:>16,.0f} {peer['compile_s']:>9.1f} {ratio:>6.2f}"
+        print(line, flush=True)
+    if args.mpe2:
+        mpe2 = time_mpe2(n, args)
+        results["mpe2"] = mpe2
+        best = max(r["steps_per_s"] for r in results["jaxswarm"].values())
+        print(f"mpe2 (1 env, Python): {mpe2:,.1f} steps/s; jaxswarm best / mpe2 = {best / mpe2:,.0f}x")
+        if 1024 in results["jaxswarm"]:
+            print(f"jaxswarm @1024 / mpe2 = {results['jaxswarm'][1024]['steps_per_s'] / mpe2:,.0f}x")
+    if args.out:
+        with open(args.out, "w") as f:
+            json.dump(results, f, indent=2)
+
+
+if __name__ == "__main__":
+    main(tyro.cli(Args))

@@ -1,0 +1,5 @@
+import sys
+
+from jaxswarm.cli import main
+
+sys.exit(main())

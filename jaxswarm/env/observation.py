@@ -1,0 +1,139 @@
+"""Radar observation (paper eq. 9): own block plus nearest enemy and ally slots.
+
+Team frames: red's frame is the world frame; blue's is the world rotated by π about the arena
+centre. A rotation by π negates every world-frame vector, so a team frame is applied by a sign
+on positions, displacements and heading unit vectors: exact, no rounding, and a red UAV and the
+mirrored blue UAV see bit-identical numbers. Angles between vectors are frame-invariant.
+"""
+
+from __future__ import annotations
+
+import chex
+import jax
+import jax.numpy as jnp
+
+from jaxswarm.env.geometry import PairTable, safe_arccos
+from jaxswarm.env.kinematics import wrap_angle
+from jaxswarm.env.types import EnvParams
+
+OWN_DIM = 6  # [v/v_max, φ/φ_max, sin ψ, cos ψ, x/L, y/L]
+SLOT_DIM = 7  # [Δx, Δy, ψ_ji, φ_ji, Δv_ji, Δr_ji, present], normalised
+
+
+def obs_dim(n_obs: int, n_obs_allies: int) -> int:
+    """Length of one agent's observation vector."""
+    return OWN_DIM + SLOT_DIM * (n_obs + n_obs_allies)
+
+
+def nearest(dist: chex.Array, valid: chex.Array, k: int) -> tuple[chex.Array, chex.Array]:
+    """The k nearest valid targets of each observer, nearest first.
+
+    Distances are ranked by their float32 bit patterns (monotone for non-negative floats) with
+    the target index packed into the lowest ceil(log2 t) mantissa bits, so one integer `min`
+    per slot finds both the nearest target and its index. Targets whose distances agree to
+    within that many low bits (relative 2**-20 for t = 15) are ordered by index; any other
+    order is exact. k passes of a min over t are much cheaper than `lax.top_k` or a sort.
+
+    Args:
+        dist: f32[m, t] distances (>= 0). valid: bool[m, t]. k: static slot count (may exceed t).
+
+    Returns:
+        (idx i32[m, k] target indices, present bool[m, k]); empty slots have idx 0.
+    """
+    m, t = dist.shape
+    if k == 0 or t == 0:
+        return jnp.zeros((m, k), jnp.int32), jnp.zeros((m, k), bool)
+    bits = max(1, (t - 1).bit_length())
+    low = (1 << bits) - 1
+    empty = jnp.iinfo(jnp.int32).max
+    key = jax.lax.bitcast_convert_type(jnp.maximum(dist, 0.0), jnp.int32)
+    key = jnp.where(valid, (key & ~low) | jnp.arange(t, dtype=jnp.int32), empty)
+    slots = []
+    for _ in range(min(k, t)):
+        best = jnp.min(key, axis=-1, keepdims=True)
+        slots.append(best[:, 0])
+        key = jnp.where(key == best, empty, key)
+    best = jnp.stack(slots, axis=-1)
+    present = best != empty
+    idx = jnp.where(present, best & low, 0)
+    if k > t:
+        idx = jnp.pad(idx, ((0, 0), (0, k - t)))
+        present = jnp.pad(present, ((0, 0), (0, k - t)))
+    return idx, present
+
+
+def gather_slots(x: chex.Array, idx: chex.Array) -> chex.Array:
+    """Per-observer gather: x [m, t, ...], idx i32[m, k] -> [m, k, ...] (one gather)."""
+    idx = idx.reshape(idx.shape + (1,) * (x.ndim - 2))
+    return jnp.take_along_axis(x, idx, axis=1)
+
+
+def pair_features(
+    table: PairTable,
+    heading_obs: chex.Array,
+    vel_obs: chex.Array,
+    heading_tgt: chex.Array,
+    vel_tgt: chex.Array,
+    sign: float,
+    params: EnvParams,
+) -> chex.Array:
+    """Normalised slot features of every observer-target pair, channel-first f32[SLOT_DIM, m, t].
+
+    XLA fuses this into the gather that selects the slots, so only selected entries are
+    evaluated; one gather of a channel-first table is much cheaper than a gather per channel.
+    """
+    rel_heading = wrap_angle(heading_tgt[None, :] - heading_obs[:, None])
+    dvx = vel_tgt[None, :, 0] - vel_obs[:, None, 0]
+    dvy = vel_tgt[None, :, 1] - vel_obs[:, None, 1]
+    r = params.radar_range
+    return jnp.stack(
+        [
+            sign * table.dx / r,
+            sign * table.dy / r,
+            rel_heading / jnp.pi,
+            safe_arccos(table.cos_aspect) / jnp.pi,
+            jnp.sqrt(dvx * dvx + dvy * dvy) / params.speed_max,
+            table.dist / r,
+            jnp.ones_like(table.dist),
+        ]
+    )
+
+
+def slot_features(features: chex.Array, idx: chex.Array, present: chex.Array) -> chex.Array:
+    """Gathers `pair_features` f32[C, m, t] at idx i32[m, k] -> f32[m, k, C], zero where empty."""
+    c, m, _ = features.shape
+    k = idx.shape[1]
+    ch = jnp.broadcast_to(jnp.arange(c)[None, None, :], (m, k, c))
+    row = jnp.broadcast_to(jnp.arange(m)[:, None, None], (m, k, c))
+    col = jnp.broadcast_to(idx[:, :, None], (m, k, c))
+    slots = features[ch, row, col]
+    return jnp.where(present[..., None], slots, 0.0)
+
+
+def position_scale(params: EnvParams) -> chex.Array:
+    """Length that normalises absolute positions: the arena half-size, or the spawn separation
+    when the arena is disabled."""
+    return jnp.where(params.arena_half_size > 0, params.arena_half_size, params.spawn_separation)
+
+
+def own_features(
+    pos: chex.Array,
+    direction: chex.Array,
+    roll: chex.Array,
+    speed: chex.Array,
+    sign: float,
+    params: EnvParams,
+) -> chex.Array:
+    """Own block f32[m, OWN_DIM] in the team frame (direction = unit heading f32[m, 2])."""
+    scale = position_scale(params)
+    return jnp.stack(
+        [
+            speed / params.speed_max,
+            roll / params.roll_max,
+            sign * direction[:, 1],
+            sign * direction[:, 0],
+            sign * pos[:, 0] / scale,
+            sign * pos[:, 1] / scale,
+        ],
+        axis=-1,
+    )

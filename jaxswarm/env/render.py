@@ -1,0 +1,153 @@
+"""Matplotlib rendering of states and episodes (no JAX in here; arrays are converted)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from jaxswarm.env.types import EnvParams, EnvState
+
+CAMP_COLOURS = ("tab:red", "tab:blue")
+DEAD_COLOUR = "0.6"
+
+
+def _take(state: EnvState, t: int | None) -> dict[str, np.ndarray]:
+    fields = ("pos", "heading", "roll", "speed", "alive", "t")
+    arrays = {f: np.asarray(getattr(state, f)) for f in fields}
+    if t is not None:
+        arrays = {f: a[t] for f, a in arrays.items()}
+    return arrays
+
+
+def draw_state(
+    ax,
+    state: EnvState,
+    params: EnvParams,
+    n_red: int,
+    *,
+    t: int | None = None,
+    ever_alive: np.ndarray | None = None,
+    show_radar: bool = True,
+    show_cones: bool = True,
+    trails: np.ndarray | None = None,
+    title: str | None = None,
+) -> None:
+    """Draws one state on a matplotlib Axes.
+
+    Alive UAVs: an arrow along the heading in the camp's colour, the catch cone (a wedge of
+    radius catch_range and half-angle catch_angle) and a faint radar circle. UAVs removed
+    during the episode are grey crosses at the position where they were removed.
+
+    Args:
+        state: one state, or a stacked trajectory with `t` selecting the step.
+        ever_alive: bool[n] UAVs to draw even when dead (default: all).
+        trails: optional f32[T, n, 2] past positions drawn as thin lines.
+    """
+    from matplotlib.patches import Circle, Wedge
+
+    s = _take(state, t)
+    n = s["pos"].shape[0]
+    team = np.arange(n) >= n_red
+    catch_range = float(np.asarray(params.catch_range))
+    catch_deg = np.degrees(float(np.asarray(params.catch_angle)))
+    radar = float(np.asarray(params.radar_range))
+    arrow = 0.6 * catch_range
+    if trails is not None:
+        for i in range(n):
+            ax.plot(trails[:, i, 0], trails[:, i, 1], lw=0.6, alpha=0.5,
+                    color=CAMP_COLOURS[int(team[i])])
+    for i in range(n):
+        x, y = s["pos"][i]
+        colour = CAMP_COLOURS[int(team[i])]
+        if not s["alive"][i]:
+            if ever_alive is None or ever_alive[i]:
+                ax.plot(x, y, marker="x", color=DEAD_COLOUR, ms=6)
+            continue
+        psi = s["heading"][i]
+        if show_radar:
+            ax.add_patch(Circle((x, y), radar, fill=False, lw=0.3, alpha=0.25, color=colour))
+        if show_cones:
+            d = np.degrees(psi)
+            ax.add_patch(Wedge((x, y), catch_range, d - catch_deg, d + catch_deg,
+                               alpha=0.18, color=colour, lw=0))
+        ax.arrow(x, y, arrow * np.cos(psi), arrow * np.sin(psi), width=4, head_width=25,
+                 length_includes_head=True, color=colour)
+    half = float(np.asarray(params.arena_half_size))
+    if half > 0:
+        ax.plot([-half, half, half, -half, -half], [-half, -half, half, half, -half],
+                color="k", lw=0.8)
+        ax.set_xlim(-1.05 * half, 1.05 * half)
+        ax.set_ylim(-1.05 * half, 1.05 * half)
+    ax.set_aspect("equal")
+    n_red_alive = int(s["alive"][:n_red].sum())
+    n_blue_alive = int(s["alive"][n_red:].sum())
+    ax.set_title(title or f"t = {int(s['t'])}   red {n_red_alive}   blue {n_blue_alive}",
+                 fontsize=9)
+    ax.tick_params(labelsize=7)
+
+
+def save_frame(path: str, state: EnvState, params: EnvParams, n_red: int, **kwargs) -> None:
+    """Writes one state as a PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 6), dpi=100)
+    draw_state(ax, state, params, n_red, **kwargs)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def save_snapshots(
+    path: str, states: EnvState, params: EnvParams, n_red: int, times: Sequence[int]
+) -> None:
+    """A grid of snapshots of a stacked trajectory at the given steps (paper Fig. 4)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cols = min(3, len(times))
+    rows = -(-len(times) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4 * cols, 4 * rows), dpi=100, squeeze=False)
+    pos = np.asarray(states.pos)
+    for ax, t in zip(axes.flat, times):
+        draw_state(ax, states, params, n_red, t=t, show_radar=False, trails=pos[: t + 1])
+    for ax in list(axes.flat)[len(times):]:
+        ax.axis("off")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def save_animation(
+    path: str, states: EnvState, params: EnvParams, n_red: int, *, length: int | None = None,
+    fps: int = 10,
+) -> int:
+    """Writes a stacked trajectory (EnvState with a leading time axis) as a GIF.
+
+    Returns:
+        The number of frames written.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.animation import FuncAnimation, PillowWriter
+
+    pos = np.asarray(states.pos)
+    frames = pos.shape[0] if length is None else min(pos.shape[0], length + 1)
+    fig, ax = plt.subplots(figsize=(6, 6), dpi=80)
+
+    def update(t):
+        ax.clear()
+        draw_state(ax, states, params, n_red, t=t, trails=pos[max(0, t - 20) : t + 1])
+        return ()
+
+    anim = FuncAnimation(fig, update, frames=frames, blit=False)
+    anim.save(path, writer=PillowWriter(fps=fps))
+    plt.close(fig)
+    return frames

@@ -1,0 +1,85 @@
+"""Play whole episodes of two camp policies (one `lax.scan`, vmappable over keys)."""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import chex
+import jax
+import jax.numpy as jnp
+
+from jaxswarm.env import EnvParams, EnvState, PursuitEvasion
+from jaxswarm.policies import Policy
+
+
+class Trajectory(NamedTuple):
+    """One episode, time on the leading axis; steps after the end repeat the final state.
+
+    Attributes:
+        states: EnvState with fields f32[T + 1, ...] (the reset state first).
+        reward: f32[T, n]. done: bool[T] (True from the final step on).
+        winner: i32[] (0 red, 1 blue, -1 draw, -2 not over within T steps).
+        locks: i8[T, n, n] Γ of each step. length: i32[] steps played.
+    """
+
+    states: EnvState
+    reward: chex.Array
+    done: chex.Array
+    winner: chex.Array
+    locks: chex.Array
+    length: chex.Array
+
+
+def joint_actions(
+    env: PursuitEvasion,
+    obs: chex.Array,
+    key: chex.PRNGKey,
+    red: tuple[Policy, Any],
+    blue: tuple[Policy, Any],
+) -> chex.Array:
+    """Both camps' actions f32[n, 2]; each policy sees only its own camp's observations."""
+    key_red, key_blue = jax.random.split(key)
+    (red_fn, red_params), (blue_fn, blue_params) = red, blue
+    a_red = red_fn(red_params, obs[: env.n_red], key_red)
+    a_blue = blue_fn(blue_params, obs[env.n_red :], key_blue)
+    return jnp.concatenate([a_red, a_blue])
+
+
+def play_episode(
+    env: PursuitEvasion,
+    params: EnvParams,
+    red: tuple[Policy, Any],
+    blue: tuple[Policy, Any],
+    key: chex.PRNGKey,
+    num_steps: int | None = None,
+) -> Trajectory:
+    """Plays one episode of `num_steps` (default: params.max_steps, must be concrete) steps.
+
+    red and blue are (policy_fn, policy_params) pairs.
+    """
+    num_steps = int(params.max_steps) if num_steps is None else num_steps
+    key_reset, key_run = jax.random.split(key)
+    obs, state = env.reset(key_reset, params)
+
+    def body(carry, key):
+        obs, state, over, winner, length = carry
+        key_act, key_step = jax.random.split(key)
+        actions = joint_actions(env, obs, key_act, red, blue)
+        next_obs, next_state, reward, done, info = env.step(key_step, state, actions, params)
+        # Once over, hold the final state: later steps change and reward nothing.
+        keep = lambda new, old: jnp.where(over, old, new)
+        next_state = jax.tree.map(keep, next_state, state)
+        next_obs = keep(next_obs, obs)
+        reward = jnp.where(over, 0.0, reward)
+        locks = jnp.where(over, jnp.zeros_like(info["locks"]), info["locks"])
+        winner = jnp.where(over, winner, info["winner"])
+        length = length + (~over).astype(jnp.int32)
+        over = over | done
+        return (next_obs, next_state, over, winner, length), (next_state, reward, over, locks)
+
+    init = (obs, state, jnp.array(False), jnp.array(-2, jnp.int32), jnp.array(0, jnp.int32))
+    (_, _, _, winner, length), (states, reward, done, locks) = jax.lax.scan(
+        body, init, jax.random.split(key_run, num_steps)
+    )
+    states = jax.tree.map(lambda s0, s: jnp.concatenate([s0[None], s]), state, states)
+    return Trajectory(states, reward, done, winner, locks, length)

@@ -1,0 +1,65 @@
+"""Reusable test helpers: hand-placed states and deterministic params."""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+
+from jaxswarm.env import EnvParams, EnvState
+
+
+def make_state(pos, heading, speed=20.0, roll=0.0, alive=True, t=0) -> EnvState:
+    """A state from per-UAV lists (scalars broadcast)."""
+    pos = jnp.asarray(pos, jnp.float32)
+    n = pos.shape[0]
+    full = lambda v, dtype=jnp.float32: jnp.broadcast_to(jnp.asarray(v, dtype), (n,))
+    return EnvState(
+        pos=pos,
+        heading=full(heading),
+        roll=full(roll),
+        speed=full(speed),
+        alive=full(alive, bool),
+        t=jnp.asarray(t, jnp.int32),
+    )
+
+
+def quiet_params(**overrides) -> EnvParams:
+    """Default params without noise (deterministic motion), with overrides."""
+    return EnvParams(noise_pos_std=0.0, noise_heading_std=0.0).replace(**overrides)
+
+
+NEVER = 2.0  # catch_threshold above every uniform: locks never become catches
+ALWAYS = 0.0  # catch_threshold at or below every uniform: every lock is a catch
+
+
+def mirror(state: EnvState, n_red: int) -> EnvState:
+    """Swaps the camps (equal sizes) and rotates the world by π: the game seen from the other
+    side. Positions negate exactly; headings shift by π."""
+    order = np.concatenate([np.arange(n_red, 2 * n_red), np.arange(n_red)])
+    heading = state.heading[order] + jnp.pi
+    heading = jnp.where(heading > jnp.pi, heading - 2 * jnp.pi, heading)
+    return state.replace(
+        pos=-state.pos[order],
+        heading=heading,
+        roll=state.roll[order],
+        speed=state.speed[order],
+        alive=state.alive[order],
+    )
+
+
+def swap_camps(x, n_red: int):
+    """Reorders a per-agent array so that blue rows come first."""
+    return jnp.concatenate([x[n_red:], x[:n_red]])
+
+
+_JITTED: dict = {}
+
+
+def jitted(env, method: str):
+    """One jitted function per (env, method), shared by a test module's tests."""
+    key = (id(env), method)
+    if key not in _JITTED:
+        import jax
+
+        _JITTED[key] = (env, jax.jit(getattr(env, method)))
+    return _JITTED[key][1]
