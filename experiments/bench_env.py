@@ -14,11 +14,10 @@ import dataclasses
 import json
 import platform
 import time
-from typing import Callable
+from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 import tyro
 
 from jaxswarm.env import AutoReset, PursuitEvasion
@@ -128,12 +127,16 @@ def time_mpe2(n: int, args: Args) -> float:
 
 def main(args: Args) -> None:
     n = args.n_per_side
-    print(f"# {platform.processor() or platform.machine()}, {jax.device_count()} x "
-          f"{jax.devices()[0].device_kind}, jax {jax.__version__}; {n}v{n}, "
-          f"{args.steps}-step rollouts, best of {args.repeats}")
+    print(
+        f"# {platform.processor() or platform.machine()}, {jax.device_count()} x "
+        f"{jax.devices()[0].device_kind}, jax {jax.__version__}; {n}v{n}, "
+        f"{args.steps}-step rollouts, best of {args.repeats}"
+    )
     results = {"jaxswarm": {}, "jaxmarl": {}, "mpe2": None}
-    print(f"{'width':>6} {'jaxswarm steps/s':>17} {'compile s':>9} "
-          f"{'jaxmarl steps/s':>16} {'compile s':>9} {'ratio':>6}")
+    print(
+        f"{'width':>6} {'jaxswarm steps/s':>17} {'compile s':>9} "
+        f"{'jaxmarl steps/s':>16} {'compile s':>9} {'ratio':>6}"
+    )
     for width in args.widths:
         ours = time_jax(jaxswarm_rollout, n, width, args)
         results["jaxswarm"][width] = ours
@@ -148,9 +151,13 @@ def main(args: Args) -> None:
         mpe2 = time_mpe2(n, args)
         results["mpe2"] = mpe2
         best = max(r["steps_per_s"] for r in results["jaxswarm"].values())
-        print(f"mpe2 (1 env, Python): {mpe2:,.1f} steps/s; jaxswarm best / mpe2 = {best / mpe2:,.0f}x")
+        print(
+            f"mpe2 (1 env, Python): {mpe2:,.1f} steps/s; jaxswarm best / mpe2 = {best / mpe2:,.0f}x"
+        )
         if 1024 in results["jaxswarm"]:
-            print(f"jaxswarm @1024 / mpe2 = {results['jaxswarm'][1024]['steps_per_s'] / mpe2:,.0f}x")
+            print(
+                f"jaxswarm @1024 / mpe2 = {results['jaxswarm'][1024]['steps_per_s'] / mpe2:,.0f}x"
+            )
     if args.out:
         with open(args.out, "w") as f:
             json.dump(results, f, indent=2)

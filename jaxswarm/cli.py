@@ -87,13 +87,19 @@ def render(cfg: RenderConfig) -> dict:
     times = [t for t in range(0, 81, 10) if t <= length]
     save_snapshots(os.path.join(cfg.out, "snapshots.png"), traj.states, params, cfg.n_red, times)
     frames = save_animation(
-        os.path.join(cfg.out, "engagement.gif"), traj.states, params, cfg.n_red,
-        length=length, fps=cfg.fps,
+        os.path.join(cfg.out, "engagement.gif"),
+        traj.states,
+        params,
+        cfg.n_red,
+        length=length,
+        fps=cfg.fps,
     )
     _write_json(os.path.join(cfg.out, "summary.json"), summary)
-    print(f"{cfg.red} (red) vs {cfg.blue} (blue): winner {summary['winner']}, "
-          f"alive {summary['red_alive']} vs {summary['blue_alive']}; "
-          f"{frames} frames -> {cfg.out}/engagement.gif, snapshots.png, summary.json")
+    print(
+        f"{cfg.red} (red) vs {cfg.blue} (blue): winner {summary['winner']}, "
+        f"alive {summary['red_alive']} vs {summary['blue_alive']}; "
+        f"{frames} frames -> {cfg.out}/engagement.gif, snapshots.png, summary.json"
+    )
     return summary
 
 
@@ -115,8 +121,10 @@ def main(argv: list[str] | None = None) -> int:
         return 0 if argv else 2
     name, rest = argv[0], argv[1:]
     if name not in COMMANDS:
-        print(f"jaxswarm: error: unknown command {name!r}; choose from {sorted(COMMANDS)}",
-              file=sys.stderr)
+        print(
+            f"jaxswarm: error: unknown command {name!r}; choose from {sorted(COMMANDS)}",
+            file=sys.stderr,
+        )
         return 2
     config_cls, run = COMMANDS[name]
     try:

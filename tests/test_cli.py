@@ -20,9 +20,18 @@ def test_render_writes_gif_snapshots_and_summary(tmp_path):
 
 def test_bad_policy_is_a_clean_error(tmp_path):
     proc = subprocess.run(
-        [sys.executable, "-m", "jaxswarm", "render", "--red", "kamikaze", "--out",
-         str(tmp_path / "x")],
-        capture_output=True, text=True,
+        [
+            sys.executable,
+            "-m",
+            "jaxswarm",
+            "render",
+            "--red",
+            "kamikaze",
+            "--out",
+            str(tmp_path / "x"),
+        ],
+        capture_output=True,
+        text=True,
     )
     assert proc.returncode == 2
     assert "kamikaze" in proc.stderr and "Traceback" not in proc.stderr

@@ -23,8 +23,9 @@ def test_unknown_policy_name():
 
 def _gap(env, red, blue, steps=40):
     p = quiet_params(catch_threshold=NEVER, max_steps=steps)
-    traj = jax.jit(lambda k: play_episode(env, p, (get_policy(red), None),
-                                          (get_policy(blue), None), k, steps))(jax.random.key(0))
+    traj = jax.jit(
+        lambda k: play_episode(env, p, (get_policy(red), None), (get_policy(blue), None), k, steps)
+    )(jax.random.key(0))
     pos = np.asarray(traj.states.pos)
     return np.linalg.norm(pos[:, 0] - pos[:, 1], axis=-1)
 

@@ -30,10 +30,8 @@ class PairTable(NamedTuple):
     cos_aspect: chex.Array
 
 
-def pair_table(
-    pos_obs: chex.Array, dir_obs: chex.Array, pos_tgt: chex.Array
-) -> PairTable:
-    """Builds the table for observers (pos f32[m, 2], unit heading f32[m, 2]) and targets f32[k, 2]."""
+def pair_table(pos_obs: chex.Array, dir_obs: chex.Array, pos_tgt: chex.Array) -> PairTable:
+    """Table for observers (pos f32[m, 2], unit heading f32[m, 2]) and targets (pos f32[t, 2])."""
     dx = pos_tgt[None, :, 0] - pos_obs[:, None, 0]
     dy = pos_tgt[None, :, 1] - pos_obs[:, None, 1]
     dist = jnp.sqrt(dx * dx + dy * dy)

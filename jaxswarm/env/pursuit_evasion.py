@@ -134,8 +134,10 @@ class PursuitEvasion:
         """
         n_pairs = 2 * self.n_red * self.n_blue
         z, u = engagement.step_draws(key, self.n_agents, n_pairs)
-        u_camp = (u[: n_pairs // 2].reshape(self.n_red, self.n_blue),
-                  u[n_pairs // 2 :].reshape(self.n_blue, self.n_red))
+        u_camp = (
+            u[: n_pairs // 2].reshape(self.n_red, self.n_blue),
+            u[n_pairs // 2 :].reshape(self.n_blue, self.n_red),
+        )
 
         # MOVE (eq. 8, 10, 11)
         alive0 = state.alive
@@ -180,15 +182,15 @@ class PursuitEvasion:
             valid0 = alive0[camp.own][:, None] & alive0[camp.enemy][None, :] & radar
             idx, present = observation.nearest(table.dist, valid0, self.n_obs)
             slot = observation.gather_slots(
-                jnp.stack([lk.astype(jnp.float32), table.dist, table.cos_aspect,
-                           other.cos_aspect.T], axis=-1),
+                jnp.stack(
+                    [lk.astype(jnp.float32), table.dist, table.cos_aspect, other.cos_aspect.T],
+                    axis=-1,
+                ),
                 idx,
             )
             lock_observed = jnp.any((slot[..., 0] > 0) & present, axis=-1)
             r_catch = rewards.catch_reward(jnp.sum(ct, axis=-1), lock_observed, params)
-            r_def = rewards.defensive_reward(
-                removed[camp.own], locked_agent[camp.own], params
-            )
+            r_def = rewards.defensive_reward(removed[camp.own], locked_agent[camp.own], params)
             r_adv = rewards.advantage_reward(
                 slot[..., 1],
                 geometry.safe_arccos(slot[..., 2]),
@@ -244,8 +246,13 @@ class PursuitEvasion:
                 idx, present = enemy_slots[c]
             enemy_feats = observation.slot_features(
                 observation.pair_features(
-                    table, kin.heading[own], kin.vel[own], kin.heading[enemy], kin.vel[enemy],
-                    camp.sign, params,
+                    table,
+                    kin.heading[own],
+                    kin.vel[own],
+                    kin.heading[enemy],
+                    kin.vel[enemy],
+                    camp.sign,
+                    params,
                 ),
                 idx,
                 present,
@@ -257,8 +264,13 @@ class PursuitEvasion:
             a_idx, a_present = observation.nearest(allies.dist, valid, self.n_obs_allies)
             ally_feats = observation.slot_features(
                 observation.pair_features(
-                    allies, kin.heading[own], kin.vel[own], kin.heading[own], kin.vel[own],
-                    camp.sign, params,
+                    allies,
+                    kin.heading[own],
+                    kin.vel[own],
+                    kin.heading[own],
+                    kin.vel[own],
+                    camp.sign,
+                    params,
                 ),
                 a_idx,
                 a_present,
@@ -285,9 +297,7 @@ class PursuitEvasion:
         team = jnp.asarray(team)
         sign = 1.0 - 2.0 * team.astype(jnp.float32)
         order_red = np.arange(self.n_agents)
-        order_blue = np.concatenate(
-            [np.arange(self.n_red, self.n_agents), np.arange(self.n_red)]
-        )
+        order_blue = np.concatenate([np.arange(self.n_red, self.n_agents), np.arange(self.n_red)])
         order = jnp.where(team == 0, order_red, order_blue)
         scale = observation.position_scale(params)
         feats = jnp.concatenate(

@@ -55,8 +55,13 @@ def draw_state(
     arrow = 0.6 * catch_range
     if trails is not None:
         for i in range(n):
-            ax.plot(trails[:, i, 0], trails[:, i, 1], lw=0.6, alpha=0.5,
-                    color=CAMP_COLOURS[int(team[i])])
+            ax.plot(
+                trails[:, i, 0],
+                trails[:, i, 1],
+                lw=0.6,
+                alpha=0.5,
+                color=CAMP_COLOURS[int(team[i])],
+            )
     for i in range(n):
         x, y = s["pos"][i]
         colour = CAMP_COLOURS[int(team[i])]
@@ -69,21 +74,40 @@ def draw_state(
             ax.add_patch(Circle((x, y), radar, fill=False, lw=0.3, alpha=0.25, color=colour))
         if show_cones:
             d = np.degrees(psi)
-            ax.add_patch(Wedge((x, y), catch_range, d - catch_deg, d + catch_deg,
-                               alpha=0.18, color=colour, lw=0))
-        ax.arrow(x, y, arrow * np.cos(psi), arrow * np.sin(psi), width=4, head_width=25,
-                 length_includes_head=True, color=colour)
+            ax.add_patch(
+                Wedge(
+                    (x, y),
+                    catch_range,
+                    d - catch_deg,
+                    d + catch_deg,
+                    alpha=0.18,
+                    color=colour,
+                    lw=0,
+                )
+            )
+        ax.arrow(
+            x,
+            y,
+            arrow * np.cos(psi),
+            arrow * np.sin(psi),
+            width=4,
+            head_width=25,
+            length_includes_head=True,
+            color=colour,
+        )
     half = float(np.asarray(params.arena_half_size))
     if half > 0:
-        ax.plot([-half, half, half, -half, -half], [-half, -half, half, half, -half],
-                color="k", lw=0.8)
+        ax.plot(
+            [-half, half, half, -half, -half], [-half, -half, half, half, -half], color="k", lw=0.8
+        )
         ax.set_xlim(-1.05 * half, 1.05 * half)
         ax.set_ylim(-1.05 * half, 1.05 * half)
     ax.set_aspect("equal")
     n_red_alive = int(s["alive"][:n_red].sum())
     n_blue_alive = int(s["alive"][n_red:].sum())
-    ax.set_title(title or f"t = {int(s['t'])}   red {n_red_alive}   blue {n_blue_alive}",
-                 fontsize=9)
+    ax.set_title(
+        title or f"t = {int(s['t'])}   red {n_red_alive}   blue {n_blue_alive}", fontsize=9
+    )
     ax.tick_params(labelsize=7)
 
 
@@ -116,7 +140,7 @@ def save_snapshots(
     pos = np.asarray(states.pos)
     for ax, t in zip(axes.flat, times):
         draw_state(ax, states, params, n_red, t=t, show_radar=False, trails=pos[: t + 1])
-    for ax in list(axes.flat)[len(times):]:
+    for ax in list(axes.flat)[len(times) :]:
         ax.axis("off")
     fig.tight_layout()
     fig.savefig(path)
@@ -124,7 +148,12 @@ def save_snapshots(
 
 
 def save_animation(
-    path: str, states: EnvState, params: EnvParams, n_red: int, *, length: int | None = None,
+    path: str,
+    states: EnvState,
+    params: EnvParams,
+    n_red: int,
+    *,
+    length: int | None = None,
     fps: int = 10,
 ) -> int:
     """Writes a stacked trajectory (EnvState with a leading time axis) as a GIF.

@@ -18,7 +18,9 @@ def catch_reward(n_caught: chex.Array, lock_observed: chex.Array, params: EnvPar
     )
 
 
-def defensive_reward(removed: chex.Array, locked_by_any: chex.Array, params: EnvParams) -> chex.Array:
+def defensive_reward(
+    removed: chex.Array, locked_by_any: chex.Array, params: EnvParams
+) -> chex.Array:
     """Eq. 17: caught_penalty if caught or out of the arena; else locked_penalty if any enemy
     locks the agent; else safe_reward. bool[m], bool[m] -> f32[m]."""
     return jnp.where(

@@ -101,8 +101,10 @@ def validate_params(params: EnvParams) -> EnvParams:
         raise ValueError(f"EnvParams.substeps must be a positive int, got {params.substeps!r}")
     v = {name: jnp.asarray(value, jnp.float32) for name, value in values.items()}
     checks = [
-        ((v["speed_min"] <= v["speed_init"]) & (v["speed_init"] <= v["speed_max"]),
-         "speed_min <= speed_init <= speed_max"),
+        (
+            (v["speed_min"] <= v["speed_init"]) & (v["speed_init"] <= v["speed_max"]),
+            "speed_min <= speed_init <= speed_max",
+        ),
         (v["catch_range"] < v["radar_range"], "catch_range < radar_range"),
         ((v["catch_angle"] > 0) & (v["catch_angle"] <= math.pi), "0 < catch_angle <= pi"),
         (v["roll_max"] < math.pi / 2, "roll_max < pi/2"),

@@ -34,9 +34,7 @@ class AutoReset:
         self, key: chex.PRNGKey, state: EnvState, actions: chex.Array, params: EnvParams
     ) -> tuple[chex.Array, EnvState, chex.Array, chex.Array, dict[str, Any]]:
         key_step, key_reset = jax.random.split(key)
-        final_obs, final_state, reward, done, info = self.env.step(
-            key_step, state, actions, params
-        )
+        final_obs, final_state, reward, done, info = self.env.step(key_step, state, actions, params)
         state_reset = self.env.reset_state(key_reset, params)
         next_state = jax.tree.map(lambda r, s: jnp.where(done, r, s), state_reset, final_state)
         obs = self.env.observe(next_state, params)

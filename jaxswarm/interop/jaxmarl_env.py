@@ -51,9 +51,7 @@ class JaxMARLEnv:
         self.params = env.default_params if params is None else params
         self.agents = agent_names(env)
         self.num_agents = len(self.agents)
-        self.observation_spaces = {
-            a: Box(-jnp.inf, jnp.inf, (env.obs_dim,)) for a in self.agents
-        }
+        self.observation_spaces = {a: Box(-jnp.inf, jnp.inf, (env.obs_dim,)) for a in self.agents}
         self.action_spaces = {a: Box(-1.0, 1.0, (2,)) for a in self.agents}
 
     @property

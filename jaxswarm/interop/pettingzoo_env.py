@@ -38,11 +38,11 @@ class PettingZooParallelEnv(ParallelEnv):
         self._reset = jax.jit(self.env.reset)
         self._step = jax.jit(self.env.step)
 
-    @functools.lru_cache(maxsize=None)  # noqa: B019 - PettingZoo wants the same object back
+    @functools.cache  # noqa: B019 - PettingZoo wants the same object back
     def observation_space(self, agent: str) -> spaces.Box:
         return spaces.Box(-np.inf, np.inf, (self.env.obs_dim,), np.float32)
 
-    @functools.lru_cache(maxsize=None)  # noqa: B019
+    @functools.cache  # noqa: B019
     def action_space(self, agent: str) -> spaces.Box:
         return spaces.Box(-1.0, 1.0, (2,), np.float32)
 

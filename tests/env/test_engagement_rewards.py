@@ -131,7 +131,9 @@ def test_dead_uavs_do_not_lock_or_get_locked():
 def test_capture_probability(threshold, expected):
     keys = jax.random.split(jax.random.key(1), 4000)
     p = quiet_params(catch_threshold=threshold)
-    caught = jax.jit(jax.vmap(lambda k: ENV.step(k, tail_chase(50.0), NO_ACTION, p)[4]["caught"][1]))(keys)
+    caught = jax.jit(
+        jax.vmap(lambda k: ENV.step(k, tail_chase(50.0), NO_ACTION, p)[4]["caught"][1])
+    )(keys)
     rate = float(jnp.mean(caught))
     assert abs(rate - expected) < 4 * np.sqrt(expected * (1 - expected) / 4000)
 
@@ -139,8 +141,9 @@ def test_capture_probability(threshold, expected):
 def test_catches_count_per_enemy():
     env = PursuitEvasion(1, 2)
     s = make_state([[0.0, 0.0], [40.0, 5.0], [60.0, -5.0]], 0.0)
-    _, _, reward, _, info = jax.jit(env.step)(KEY, s, jnp.zeros((3, 2)),
-                                              quiet_params(catch_threshold=ALWAYS))
+    _, _, reward, _, info = jax.jit(env.step)(
+        KEY, s, jnp.zeros((3, 2)), quiet_params(catch_threshold=ALWAYS)
+    )
     # Red catches both: 2 × 5, wins +20; safe +0.05; advantage over the two observed enemies.
     np.testing.assert_array_equal(info["locks"][0], [0, 2, 2])
     assert 30.0 < float(reward[0]) < 30.2

@@ -12,8 +12,7 @@ from tests.helpers import NEVER, make_state, quiet_params
 
 def test_roll_and_speed_are_clipped():
     p = quiet_params()
-    s = make_state([[0, 0], [0, 0], [0, 0]], 0.0, speed=[24.0, 15.5, 20.0],
-                   roll=[0.5, -0.5, 0.0])
+    s = make_state([[0, 0], [0, 0], [0, 0]], 0.0, speed=[24.0, 15.5, 20.0], roll=[0.5, -0.5, 0.0])
     # a_φ = 5 is clipped to 1: 0.5 + π/6·0.5 > π/6 -> π/6; a_v = 1: 24 + 1 -> 25 (max)
     actions = jnp.array([[5.0, 1.0], [-1.0, -1.0], [0.5, -0.5]])
     roll, speed = apply_controls(s, actions, p)
@@ -24,8 +23,12 @@ def test_roll_and_speed_are_clipped():
 def test_straight_flight_moves_v_dt():
     p = quiet_params()
     pos, heading = integrate(
-        jnp.zeros((1, 2)), jnp.array([jnp.pi / 2]), jnp.zeros(1), jnp.array([20.0]),
-        jnp.zeros((1, 3)), p,
+        jnp.zeros((1, 2)),
+        jnp.array([jnp.pi / 2]),
+        jnp.zeros(1),
+        jnp.array([20.0]),
+        jnp.zeros((1, 3)),
+        p,
     )
     np.testing.assert_allclose(pos, [[0.0, 10.0]], atol=1e-5)
     np.testing.assert_allclose(heading, [np.pi / 2], rtol=1e-6)
@@ -38,8 +41,9 @@ def test_turn_matches_hand_euler():
     x = y = psi = 0.0
     for _ in range(p.substeps):
         x, y, psi = x + h * v * np.cos(psi), y + h * v * np.sin(psi), psi + h * rate
-    pos, heading = integrate(jnp.zeros((1, 2)), jnp.zeros(1), jnp.array([phi]),
-                             jnp.array([v]), jnp.zeros((1, 3)), p)
+    pos, heading = integrate(
+        jnp.zeros((1, 2)), jnp.zeros(1), jnp.array([phi]), jnp.array([v]), jnp.zeros((1, 3)), p
+    )
     np.testing.assert_allclose(pos[0], [x, y], rtol=1e-5)
     np.testing.assert_allclose(heading[0], psi, rtol=1e-5)
     assert heading[0] < 0
@@ -48,8 +52,9 @@ def test_turn_matches_hand_euler():
 def test_noise_is_held_over_substeps():
     p = quiet_params()
     noise = jnp.array([[1.0, -2.0, 0.1]])
-    pos, heading = integrate(jnp.zeros((1, 2)), jnp.zeros(1), jnp.zeros(1), jnp.array([20.0]),
-                             noise, p)
+    pos, heading = integrate(
+        jnp.zeros((1, 2)), jnp.zeros(1), jnp.zeros(1), jnp.array([20.0]), noise, p
+    )
     # ψ drifts 0.1 rad/s from the first sub-step on; η_x, η_y add dt·η.
     h = p.dt / p.substeps
     psi = np.arange(p.substeps) * h * 0.1

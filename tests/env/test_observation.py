@@ -47,8 +47,12 @@ def test_allies_fill_ally_slots():
     obs = jitted(env, "observe")(s, P)
     ally0 = obs[0, OWN_DIM + SLOT_DIM : OWN_DIM + 2 * SLOT_DIM]
     ally1 = obs[0, OWN_DIM + 2 * SLOT_DIM : OWN_DIM + 3 * SLOT_DIM]
-    np.testing.assert_allclose(np.asarray(ally0)[[0, 1, 5, 6]], [0, 50 / 400, 50 / 400, 1], atol=1e-6)
-    np.testing.assert_allclose(np.asarray(ally1)[[0, 1, 5, 6]], [0, -120 / 400, 120 / 400, 1], atol=1e-6)
+    np.testing.assert_allclose(
+        np.asarray(ally0)[[0, 1, 5, 6]], [0, 50 / 400, 50 / 400, 1], atol=1e-6
+    )
+    np.testing.assert_allclose(
+        np.asarray(ally1)[[0, 1, 5, 6]], [0, -120 / 400, 120 / 400, 1], atol=1e-6
+    )
 
 
 def test_nearest_orders_and_breaks_ties_by_index():
@@ -79,9 +83,12 @@ def test_arccos_approximation():
 
 def test_mirrored_state_gives_swapped_observations():
     env = PursuitEvasion(3, 3)
-    s = make_state([[0, 0], [40, 90], [-60, 20], [150, 10], [90, -80], [300, 300]],
-                   [0.3, -2.0, 1.0, 2.8, -0.4, np.pi], speed=[15, 20, 25, 18, 22, 19],
-                   roll=[0.1, -0.2, 0.0, 0.3, -0.1, 0.0])
+    s = make_state(
+        [[0, 0], [40, 90], [-60, 20], [150, 10], [90, -80], [300, 300]],
+        [0.3, -2.0, 1.0, 2.8, -0.4, np.pi],
+        speed=[15, 20, 25, 18, 22, 19],
+        roll=[0.1, -0.2, 0.0, 0.3, -0.1, 0.0],
+    )
     observe = jitted(env, "observe")
     obs, obs_m = observe(s, P), observe(mirror(s, 3), P)
     np.testing.assert_allclose(obs_m, swap_camps(obs, 3), atol=1e-5)
@@ -89,8 +96,11 @@ def test_mirrored_state_gives_swapped_observations():
 
 def test_global_state_team_frames():
     env = PursuitEvasion(2, 2)
-    s = make_state([[0, 0], [40, 90], [150, 10], [90, -80]], [0.3, -2.0, 2.8, -0.4],
-                   alive=[True, True, False, True])
+    s = make_state(
+        [[0, 0], [40, 90], [150, 10], [90, -80]],
+        [0.3, -2.0, 2.8, -0.4],
+        alive=[True, True, False, True],
+    )
     gs = jitted(env, "global_state")
     g_red, g_blue = gs(s, 0, P), gs(s, 1, P)
     assert g_red.shape == (4, GLOBAL_DIM)

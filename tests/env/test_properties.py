@@ -14,8 +14,7 @@ from tests.helpers import ALWAYS, NEVER, jitted, make_state, mirror, quiet_param
 N = 3
 ENV = PursuitEvasion(N, N)
 STEP = jax.jit(ENV.step)
-SETTINGS = settings(max_examples=40, deadline=None,
-                    suppress_health_check=[HealthCheck.too_slow])
+SETTINGS = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 angle = st.floats(-3.14159, 3.14159, allow_nan=False)
 
@@ -31,12 +30,14 @@ def states(draw, n=2 * N, clustered=False):
     speed = [draw(st.floats(15, 25)) for _ in range(n)]
     roll = [draw(st.floats(-0.5235, 0.5235)) for _ in range(n)]
     alive = [draw(st.booleans()) for _ in range(n)]
-    return make_state(pos, heading, speed=speed, roll=roll, alive=alive,
-                      t=draw(st.integers(0, 99)))
+    return make_state(pos, heading, speed=speed, roll=roll, alive=alive, t=draw(st.integers(0, 99)))
 
 
-actions = st.lists(st.lists(st.floats(-1e6, 1e6, allow_nan=False),
-                            min_size=2, max_size=2), min_size=2 * N, max_size=2 * N)
+actions = st.lists(
+    st.lists(st.floats(-1e6, 1e6, allow_nan=False), min_size=2, max_size=2),
+    min_size=2 * N,
+    max_size=2 * N,
+)
 
 
 @SETTINGS
@@ -52,8 +53,9 @@ def test_step_outputs_finite_and_bounded(s, a, seed):
     assert bool(jnp.all((s2.heading > -np.pi - 1e-6) & (s2.heading <= np.pi + 1e-6)))
     # The dead stay dead, do not move and earn nothing; nobody is revived.
     assert not bool(jnp.any(s2.alive & ~live))
-    np.testing.assert_array_equal(np.asarray(s2.pos)[~np.asarray(live)],
-                                  np.asarray(s.pos)[~np.asarray(live)])
+    np.testing.assert_array_equal(
+        np.asarray(s2.pos)[~np.asarray(live)], np.asarray(s.pos)[~np.asarray(live)]
+    )
     assert bool(jnp.all(jnp.where(live, True, reward == 0)))
     assert bool(jnp.all(jnp.where(s2.alive[:, None], True, obs == 0)))
     assert int(s2.t) == int(s.t) + 1
@@ -63,14 +65,14 @@ def test_step_outputs_finite_and_bounded(s, a, seed):
 
 
 @SETTINGS
-@given(s=st.one_of(states(), states(clustered=True)),
-       threshold=st.sampled_from([ALWAYS, NEVER]))
+@given(s=st.one_of(states(), states(clustered=True)), threshold=st.sampled_from([ALWAYS, NEVER]))
 def test_mirror_swaps_rewards_and_observations(s, threshold):
     p = quiet_params(catch_threshold=threshold)
     a = jnp.asarray(np.random.default_rng(0).uniform(-1, 1, (2 * N, 2)), jnp.float32)
     obs, s2, reward, done, info = STEP(jax.random.key(0), s, a, p)
-    obs_m, s2_m, reward_m, done_m, info_m = STEP(jax.random.key(0), mirror(s, N),
-                                                 swap_camps(a, N), p)
+    obs_m, s2_m, reward_m, done_m, info_m = STEP(
+        jax.random.key(0), mirror(s, N), swap_camps(a, N), p
+    )
     np.testing.assert_allclose(reward_m, swap_camps(reward, N), atol=2e-3)
     np.testing.assert_allclose(obs_m, swap_camps(obs, N), atol=2e-3)
     assert bool(done) == bool(done_m)
@@ -111,10 +113,12 @@ def test_vmap_over_params():
     p = EnvParams()
     batch = jax.tree.map(lambda x: jnp.stack([x, x]), p)
     batch = batch.replace(catch_range=jnp.array([100.0, 10.0]))
-    s = make_state([[0.0, 0.0], [900, 900], [-900, 900], [50.0, 0.0], [900, -900], [-900, -900]],
-                   0.0)
-    out = jax.vmap(STEP, in_axes=(None, None, None, 0))(jax.random.key(0), s,
-                                                       jnp.zeros((2 * N, 2)), batch)
+    s = make_state(
+        [[0.0, 0.0], [900, 900], [-900, 900], [50.0, 0.0], [900, -900], [-900, -900]], 0.0
+    )
+    out = jax.vmap(STEP, in_axes=(None, None, None, 0))(
+        jax.random.key(0), s, jnp.zeros((2 * N, 2)), batch
+    )
     locks = out[4]["locks"]
     assert int(locks[0, 0, N]) >= 1 and int(locks[1, 0, N]) == 0
 
@@ -128,8 +132,11 @@ def test_no_retrace_when_param_values_change():
         return ENV.step(key, state, actions, params)
 
     obs, s = ENV.reset(jax.random.key(0), EnvParams())
-    for p in (EnvParams(), EnvParams(catch_range=50.0, max_steps=20, dt=0.25),
-              EnvParams(noise_pos_std=0.0, arena_half_size=0.0)):
+    for p in (
+        EnvParams(),
+        EnvParams(catch_range=50.0, max_steps=20, dt=0.25),
+        EnvParams(noise_pos_std=0.0, arena_half_size=0.0),
+    ):
         step(jax.random.key(1), s, jnp.zeros((2 * N, 2)), p)
     assert len(calls) == 1
 
@@ -156,8 +163,9 @@ def test_autoreset_passes_through_when_not_done():
     np.testing.assert_allclose(obs2, info["final_obs"], atol=1e-6)
 
 
-@pytest.mark.parametrize("n_red,n_blue,n_obs,n_allies", [(1, 1, 5, 4), (1, 3, 8, 0),
-                                                         (40, 60, 5, 4), (2, 2, 0, 0)])
+@pytest.mark.parametrize(
+    "n_red,n_blue,n_obs,n_allies", [(1, 1, 5, 4), (1, 3, 8, 0), (40, 60, 5, 4), (2, 2, 0, 0)]
+)
 def test_any_team_sizes(n_red, n_blue, n_obs, n_allies):
     env = PursuitEvasion(n_red, n_blue, n_obs, n_allies)
     obs, s = jitted(env, "reset")(jax.random.key(0), env.default_params)
@@ -181,13 +189,16 @@ def test_reset_formation_faces_off():
     assert np.all(np.abs(np.asarray(s.pos)) < p.arena_half_size)
 
 
-@pytest.mark.parametrize("bad,match", [
-    (dict(catch_range=500.0), "catch_range < radar_range"),
-    (dict(dt=0.0), "dt must be > 0"),
-    (dict(speed_init=30.0), "speed_min <= speed_init"),
-    (dict(noise_pos_std=-1.0), "noise_pos_std must be >= 0"),
-    (dict(substeps=0), "substeps"),
-])
+@pytest.mark.parametrize(
+    "bad,match",
+    [
+        (dict(catch_range=500.0), "catch_range < radar_range"),
+        (dict(dt=0.0), "dt must be > 0"),
+        (dict(speed_init=30.0), "speed_min <= speed_init"),
+        (dict(noise_pos_std=-1.0), "noise_pos_std must be >= 0"),
+        (dict(substeps=0), "substeps"),
+    ],
+)
 def test_validate_params_rejects_bad_values(bad, match):
     with pytest.raises(ValueError, match=match):
         validate_params(EnvParams(**bad))

@@ -26,8 +26,7 @@ def test_pettingzoo_agents_leave_when_caught():
     pz = PettingZooParallelEnv(PursuitEvasion(1, 1), params=quiet_params(catch_threshold=0.0))
     pz.reset(seed=0)
     # Put blue 50 m ahead of red, flying the same way: red catches it this step.
-    pz._state = pz._state.replace(pos=jnp.array([[0.0, 0.0], [50.0, 0.0]]),
-                                  heading=jnp.zeros(2))
+    pz._state = pz._state.replace(pos=jnp.array([[0.0, 0.0], [50.0, 0.0]]), heading=jnp.zeros(2))
     obs, rew, term, trunc, info = pz.step({"red_0": np.zeros(2), "blue_0": np.zeros(2)})
     assert term == {"red_0": True, "blue_0": True} and pz.agents == []
     assert rew["red_0"] > 20 and rew["blue_0"] < -20 and info["red_0"]["winner"] == 0
@@ -47,8 +46,11 @@ def test_jaxmarl_log_wrapper_counts_returns():
         keys = jax.random.split(key_act, env.num_agents)
         actions = {a: env.action_space(a).sample(k) for a, k in zip(env.agents, keys)}
         obs, state, reward, done, info = wrapped.step(key_step, state, actions)
-        return state, (wrapped.stack_agent_values(reward), done["__all__"],
-                       info["returned_episode_returns"])
+        return state, (
+            wrapped.stack_agent_values(reward),
+            done["__all__"],
+            info["returned_episode_returns"],
+        )
 
     _, (reward, done, returned) = jax.lax.scan(body, state, jax.random.split(jax.random.key(1), 45))
     ends = np.flatnonzero(np.asarray(done))
@@ -60,8 +62,9 @@ def test_jaxmarl_log_wrapper_counts_returns():
 def test_jaxmarl_dones_mark_the_dead():
     env = JaxMARLEnv(PursuitEvasion(2, 1), params=quiet_params(catch_threshold=0.0))
     obs, state = env.reset(jax.random.key(0))
-    state = state.replace(pos=jnp.array([[0.0, 0.0], [0.0, 900.0], [50.0, 0.0]]),
-                          heading=jnp.zeros(3))
+    state = state.replace(
+        pos=jnp.array([[0.0, 0.0], [0.0, 900.0], [50.0, 0.0]]), heading=jnp.zeros(3)
+    )
     actions = {a: jnp.zeros(2) for a in env.agents}
     obs, state, reward, dones, info = env.step(jax.random.key(1), state, actions)
     assert bool(dones["__all__"]) and bool(dones["blue_0"])
