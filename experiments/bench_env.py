@@ -27,7 +27,7 @@ from jaxswarm.env import AutoReset, PursuitEvasion
 class Args:
     widths: tuple[int, ...] = (1, 16, 64, 256, 1024, 4096)
     steps: int = 100
-    repeats: int = 3
+    repeats: int = 5
     n_per_side: int = 15
     jaxmarl: bool = True
     mpe2: bool = True
@@ -95,17 +95,22 @@ def jaxmarl_rollout(n: int, width: int, steps: int) -> Callable:
     return jax.jit(run)
 
 
-def time_jax(make: Callable, n: int, width: int, args: Args) -> dict:
-    fn = make(n, width, args.steps)
-    t0 = time.perf_counter()
-    jax.block_until_ready(fn(jax.random.key(0)))
-    compile_s = time.perf_counter() - t0
-    best = float("inf")
-    for r in range(args.repeats):
+def time_interleaved(fns: dict[str, Callable], width: int, args: Args) -> dict[str, dict]:
+    """Compiles each rollout, then times them in turn, `repeats` rounds, best round each: peers
+    see the same machine conditions (shared CPUs drift by 10-20% over a minute)."""
+    out = {}
+    for name, fn in fns.items():
         t0 = time.perf_counter()
-        jax.block_until_ready(fn(jax.random.key(r + 1)))
-        best = min(best, time.perf_counter() - t0)
-    return {"compile_s": compile_s, "steps_per_s": width * args.steps / best}
+        jax.block_until_ready(fn(jax.random.key(0)))
+        out[name] = {"compile_s": time.perf_counter() - t0, "best_s": float("inf")}
+    for r in range(args.repeats):
+        for name, fn in fns.items():
+            t0 = time.perf_counter()
+            jax.block_until_ready(fn(jax.random.key(r + 1)))
+            out[name]["best_s"] = min(out[name]["best_s"], time.perf_counter() - t0)
+    for res in out.values():
+        res["steps_per_s"] = width * args.steps / res.pop("best_s")
+    return out
 
 
 def time_mpe2(n: int, args: Args) -> float:
@@ -138,12 +143,14 @@ def main(args: Args) -> None:
         f"{'jaxmarl steps/s':>16} {'compile s':>9} {'ratio':>6}"
     )
     for width in args.widths:
-        ours = time_jax(jaxswarm_rollout, n, width, args)
-        results["jaxswarm"][width] = ours
+        fns = {"jaxswarm": jaxswarm_rollout(n, width, args.steps)}
+        if args.jaxmarl:
+            fns["jaxmarl"] = jaxmarl_rollout(n, width, args.steps)
+        res = time_interleaved(fns, width, args)
+        ours = results["jaxswarm"][width] = res["jaxswarm"]
         line = f"{width:>6} {ours['steps_per_s']:>17,.0f} {ours['compile_s']:>9.1f}"
         if args.jaxmarl:
-            peer = time_jax(jaxmarl_rollout, n, width, args)
-            results["jaxmarl"][width] = peer
+            peer = results["jaxmarl"][width] = res["jaxmarl"]
             ratio = ours["steps_per_s"] / peer["steps_per_s"]
             line += f" {peer['steps_per_s']:>16,.0f} {peer['compile_s']:>9.1f} {ratio:>6.2f}"
         print(line, flush=True)

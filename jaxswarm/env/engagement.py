@@ -9,9 +9,13 @@ import jax.numpy as jnp
 from jaxswarm.env.geometry import PairTable
 from jaxswarm.env.types import EnvParams
 
-# Capture uniforms use 16 random bits each (two per 32-bit word): u takes values k / 2**16.
-# At catch_threshold = 0.8 the capture probability is 13107/65536 = 0.199997 instead of 0.2.
-CAPTURE_BITS = 16
+# Every random number of a step is drawn as 16 bits (two per 32-bit word of one threefry
+# call): capture uniforms u = k / 2**16 (at catch_threshold = 0.8 the capture probability is
+# 13107/65536 = 0.199997 instead of 0.2), and noise normals by inverse CDF at the midpoints
+# (k + 1/2) / 2**16, which bounds them to |z| <= 4.33. Half the bits of 32-bit draws, and
+# the costliest part of a step on CPU.
+RANDOM_BITS = 16
+_HALF = float(2**RANDOM_BITS)
 
 
 def locks(
@@ -38,27 +42,22 @@ def captures(locked: chex.Array, u: chex.Array, params: EnvParams) -> chex.Array
     return locked & (u >= params.catch_threshold)
 
 
+def random_halves(key: chex.PRNGKey, count: int) -> chex.Array:
+    """`count` independent uniform 16-bit integers (as f32 in [0, 2**16)) from one bit draw."""
+    words = jax.random.bits(key, ((count + 1) // 2,), jnp.uint32)
+    halves = jnp.concatenate([words & 0xFFFF, words >> 16])[:count]
+    return halves.astype(jnp.float32)
+
+
 def step_draws(key: chex.PRNGKey, n_agents: int, n_pairs: int) -> tuple[chex.Array, chex.Array]:
     """All random numbers of one step from a single bit draw.
 
     Returns:
         (z f32[n_agents, 3] standard normals for η_x, η_y, η_ψ; u f32[n_pairs] capture uniforms
-        in [0, 1) at `CAPTURE_BITS` resolution).
+        in [0, 1)), both at `RANDOM_BITS` resolution.
     """
     n_normal = 3 * n_agents
-    n_words = n_normal + (n_pairs + 1) // 2
-    bits = jax.random.bits(key, (n_words,), jnp.uint32)
-    z = normal_from_bits(bits[:n_normal]).reshape(n_agents, 3)
-    words = bits[n_normal:]
-    halves = jnp.concatenate([words & 0xFFFF, words >> 16])[:n_pairs]
-    u = halves.astype(jnp.float32) * (1.0 / 2**CAPTURE_BITS)
-    return z, u
-
-
-def normal_from_bits(bits: chex.Array) -> chex.Array:
-    """Standard normals from uint32 bits by inverse CDF, as `jax.random.normal` does."""
-    mantissa = (bits >> 9) | jnp.uint32(0x3F800000)
-    unit = jax.lax.bitcast_convert_type(mantissa, jnp.float32) - 1.0  # [0, 1)
-    lo = jnp.nextafter(jnp.float32(-1.0), jnp.float32(0.0))
-    x = jnp.maximum(2.0 * unit - 1.0, lo)
-    return jnp.sqrt(2.0).astype(jnp.float32) * jax.lax.erf_inv(x)
+    halves = random_halves(key, n_normal + n_pairs)
+    unit = (halves[:n_normal] + 0.5) * (1.0 / _HALF)  # in (0, 1)
+    z = jnp.sqrt(2.0).astype(jnp.float32) * jax.lax.erf_inv(2.0 * unit - 1.0)
+    return z.reshape(n_agents, 3), halves[n_normal:] * (1.0 / _HALF)

@@ -55,6 +55,21 @@ _ACOS_COEFFS = (
 )
 
 
+def cross_tables(
+    pos_a: chex.Array, dir_a: chex.Array, pos_b: chex.Array, dir_b: chex.Array
+) -> tuple[PairTable, PairTable]:
+    """Tables of camp a observing camp b ([m_a, m_b]) and of b observing a ([m_b, m_a]).
+
+    Displacements and distances of the second are the first's, transposed and negated: one
+    square root per pair instead of two.
+    """
+    ab = pair_table(pos_a, dir_a, pos_b)
+    dx, dy, dist = -ab.dx.T, -ab.dy.T, ab.dist.T
+    along = dir_b[:, None, 0] * dx + dir_b[:, None, 1] * dy
+    cos_aspect = jnp.clip(along / jnp.maximum(dist, _EPS), -1.0, 1.0)
+    return ab, PairTable(dx, dy, dist, cos_aspect)
+
+
 def safe_arccos(cos: chex.Array) -> chex.Array:
     """arccos, with its argument clipped to [-1, 1]: finite for any finite input."""
     x = jnp.clip(cos, -1.0, 1.0)

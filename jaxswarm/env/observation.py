@@ -46,12 +46,15 @@ def nearest(dist: chex.Array, valid: chex.Array, k: int) -> tuple[chex.Array, ch
     bits = max(1, (t - 1).bit_length())
     low = (1 << bits) - 1
     empty = jnp.iinfo(jnp.int32).max
-    key = jax.lax.bitcast_convert_type(jnp.maximum(dist, 0.0), jnp.int32)
-    key = jnp.where(valid, (key & ~low) | jnp.arange(t, dtype=jnp.int32), empty)
+    # Targets on the leading axis: each min is then an elementwise min across rows, which
+    # vectorises over observers (about twice as fast on CPU as a min along the minor axis).
+    key = jax.lax.bitcast_convert_type(jnp.maximum(dist, 0.0), jnp.int32).T
+    target = jnp.arange(t, dtype=jnp.int32)[:, None]
+    key = jnp.where(valid.T, (key & ~low) | target, empty)
     slots = []
     for _ in range(min(k, t)):
-        best = jnp.min(key, axis=-1, keepdims=True)
-        slots.append(best[:, 0])
+        best = jnp.min(key, axis=0, keepdims=True)
+        slots.append(best[0])
         key = jnp.where(key == best, empty, key)
     best = jnp.stack(slots, axis=-1)
     present = best != empty

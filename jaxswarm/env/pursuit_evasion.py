@@ -87,7 +87,8 @@ class PursuitEvasion:
     def reset_state(self, key: chex.PRNGKey, params: EnvParams) -> EnvState:
         """The state `reset` starts from, without computing its observation."""
         base_pos, base_heading = self._formation(params)
-        jitter = jax.random.uniform(key, (self.n_agents, 3), minval=-1.0, maxval=1.0)
+        halves = engagement.random_halves(key, 3 * self.n_agents)
+        jitter = (2.0 / 2**engagement.RANDOM_BITS) * halves.reshape(self.n_agents, 3) - 1.0
         pos = base_pos + params.spawn_jitter * jitter[:, :2]
         heading = kinematics.wrap_angle(base_heading + params.spawn_heading_jitter * jitter[:, 2])
         return EnvState(
@@ -149,7 +150,7 @@ class PursuitEvasion:
         kin = self._kinematics(pos, heading, roll, speed)
 
         # ENGAGE (eq. 15) on the moved positions, all catches simultaneous
-        tables = [self._enemy_table(kin, camp) for camp in self._camps]
+        tables = self._enemy_tables(kin)
         locked, caught = [], []
         for camp, table, uc in zip(self._camps, tables, u_camp):
             lk = engagement.locks(table, alive0[camp.own], alive0[camp.enemy], params)
@@ -223,15 +224,21 @@ class PursuitEvasion:
     def observe(self, state: EnvState, params: EnvParams) -> chex.Array:
         """Observation f32[n, obs_dim] of a state (a deterministic function of it)."""
         kin = self._kinematics(state.pos, state.heading, state.roll, state.speed)
-        tables = [self._enemy_table(kin, camp) for camp in self._camps]
+        tables = self._enemy_tables(kin)
         return self._observe(kin, state.alive, tables, None, params)
 
     def _kinematics(self, pos, heading, roll, speed) -> _Kin:
         direction = jnp.stack([jnp.cos(heading), jnp.sin(heading)], axis=-1)
         return _Kin(pos, heading, direction, speed[:, None] * direction, roll, speed)
 
-    def _enemy_table(self, kin: _Kin, camp: _Camp) -> geometry.PairTable:
-        return geometry.pair_table(kin.pos[camp.own], kin.direction[camp.own], kin.pos[camp.enemy])
+    def _enemy_tables(self, kin: _Kin) -> list[geometry.PairTable]:
+        """[red observing blue, blue observing red]."""
+        red, blue = self._camps[0].own, self._camps[1].own
+        return list(
+            geometry.cross_tables(
+                kin.pos[red], kin.direction[red], kin.pos[blue], kin.direction[blue]
+            )
+        )
 
     def _observe(self, kin, alive, tables, enemy_slots, params) -> chex.Array:
         out = []
@@ -278,11 +285,10 @@ class PursuitEvasion:
             own_feats = observation.own_features(
                 kin.pos[own], kin.direction[own], kin.roll[own], kin.speed[own], camp.sign, params
             )
-            feats = jnp.concatenate(
-                [own_feats, enemy_feats.reshape(m, -1), ally_feats.reshape(m, -1)], axis=-1
-            )
-            out.append(jnp.where(alive[own][:, None], feats, 0.0))
-        return jnp.concatenate(out)
+            out.append((own_feats, enemy_feats.reshape(m, -1), ally_feats.reshape(m, -1)))
+        # Stack the camps first, then one concatenation over features.
+        blocks = [jnp.concatenate(parts) for parts in zip(*out)]
+        return jnp.where(alive[:, None], jnp.concatenate(blocks, axis=-1), 0.0)
 
     # ----------------------------------------------------------- global state
     def global_state(
