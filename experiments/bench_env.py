@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 import tyro
 
-from jaxswarm.env import AutoReset, PursuitEvasion
+from jaxswarm.env import AutoReset, PursuitEvasion, VecEnv
 
 
 @dataclasses.dataclass(frozen=True)
@@ -35,23 +35,32 @@ class Args:
     out: str | None = None  # optional JSON file for the figures
 
 
-def jaxswarm_rollout(n: int, width: int, steps: int) -> Callable:
-    env = AutoReset(PursuitEvasion(n_red=n, n_blue=n))
+def jaxswarm_rollout(n: int, width: int, steps: int, batched: bool = True) -> Callable:
+    """`VecEnv` (batched reset; what the trainer uses) or `vmap(AutoReset)` (per-env reset).
+
+    Episode clocks start staggered (t uniform in [0, max_steps)), so about 1% of the envs
+    finish on every step, as in steady-state training; nothing is spared by aligned episodes.
+    """
+    env = PursuitEvasion(n_red=n, n_blue=n)
     params = env.default_params
+    if batched:
+        venv = VecEnv(env, width)
+        step = venv.step
+    else:
+        step = lambda key, state, actions, params: jax.vmap(
+            AutoReset(env).step, in_axes=(0, 0, 0, None)
+        )(jax.random.split(key, width), state, actions, params)
 
     def run(key):
-        key, key_reset = jax.random.split(key)
-        obs, state = jax.vmap(env.reset, in_axes=(0, None))(
-            jax.random.split(key_reset, width), params
-        )
+        key, key_reset, key_t = jax.random.split(key, 3)
+        obs, state = VecEnv(env, width).reset(key_reset, params)
+        state = state.replace(t=jax.random.randint(key_t, (width,), 0, params.max_steps))
 
         def body(carry, key):
             state, acc = carry
             key_act, key_step = jax.random.split(key)
             actions = jax.random.uniform(key_act, (width, env.n_agents, 2), minval=-1, maxval=1)
-            obs, state, reward, done, info = jax.vmap(env.step, in_axes=(0, 0, 0, None))(
-                jax.random.split(key_step, width), state, actions, params
-            )
+            obs, state, reward, done, info = step(key_step, state, actions, params)
             acc = acc + jnp.sum(obs) + jnp.sum(reward) + jnp.sum(done)
             return (state, acc), None
 
@@ -135,24 +144,35 @@ def main(args: Args) -> None:
     print(
         f"# {platform.processor() or platform.machine()}, {jax.device_count()} x "
         f"{jax.devices()[0].device_kind}, jax {jax.__version__}; {n}v{n}, "
-        f"{args.steps}-step rollouts, best of {args.repeats}"
+        f"{args.steps}-step rollouts, best of {args.repeats} interleaved rounds"
     )
     results = {"jaxswarm": {}, "jaxmarl": {}, "mpe2": None}
     print(
-        f"{'width':>6} {'jaxswarm steps/s':>17} {'compile s':>9} "
-        f"{'jaxmarl steps/s':>16} {'compile s':>9} {'ratio':>6}"
+        f"{'width':>6} {'jaxswarm VecEnv':>16} {'compile s':>9} {'vmap(AutoReset)':>16} "
+        f"{'jaxmarl':>10} {'compile s':>9} {'ratio':>6} {'ratio vmap':>10}   (env-steps/s)"
     )
     for width in args.widths:
-        fns = {"jaxswarm": jaxswarm_rollout(n, width, args.steps)}
+        fns = {
+            "jaxswarm": jaxswarm_rollout(n, width, args.steps),
+            "jaxswarm_vmap_autoreset": jaxswarm_rollout(n, width, args.steps, batched=False),
+        }
         if args.jaxmarl:
             fns["jaxmarl"] = jaxmarl_rollout(n, width, args.steps)
         res = time_interleaved(fns, width, args)
-        ours = results["jaxswarm"][width] = res["jaxswarm"]
-        line = f"{width:>6} {ours['steps_per_s']:>17,.0f} {ours['compile_s']:>9.1f}"
+        for name, r in res.items():
+            results.setdefault(name, {})[width] = r
+        ours, vm = res["jaxswarm"], res["jaxswarm_vmap_autoreset"]
+        line = (
+            f"{width:>6} {ours['steps_per_s']:>16,.0f} {ours['compile_s']:>9.1f} "
+            f"{vm['steps_per_s']:>16,.0f}"
+        )
         if args.jaxmarl:
-            peer = results["jaxmarl"][width] = res["jaxmarl"]
-            ratio = ours["steps_per_s"] / peer["steps_per_s"]
-            line += f" {peer['steps_per_s']:>16,.0f} {peer['compile_s']:>9.1f} {ratio:>6.2f}"
+            peer = res["jaxmarl"]
+            line += (
+                f" {peer['steps_per_s']:>10,.0f} {peer['compile_s']:>9.1f}"
+                f" {ours['steps_per_s'] / peer['steps_per_s']:>6.2f}"
+                f" {vm['steps_per_s'] / peer['steps_per_s']:>10.2f}"
+            )
         print(line, flush=True)
     if args.mpe2:
         mpe2 = time_mpe2(n, args)

@@ -2,6 +2,15 @@
 
 from jaxswarm.env.pursuit_evasion import GLOBAL_DIM, PursuitEvasion
 from jaxswarm.env.types import EnvParams, EnvState, validate_params
+from jaxswarm.env.vec import VecEnv
 from jaxswarm.env.wrappers import AutoReset
 
-__all__ = ["AutoReset", "EnvParams", "EnvState", "GLOBAL_DIM", "PursuitEvasion", "validate_params"]
+__all__ = [
+    "AutoReset",
+    "EnvParams",
+    "EnvState",
+    "GLOBAL_DIM",
+    "PursuitEvasion",
+    "VecEnv",
+    "validate_params",
+]

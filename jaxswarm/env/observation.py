@@ -51,11 +51,11 @@ def nearest(dist: chex.Array, valid: chex.Array, k: int) -> tuple[chex.Array, ch
     key = jax.lax.bitcast_convert_type(jnp.maximum(dist, 0.0), jnp.int32).T
     target = jnp.arange(t, dtype=jnp.int32)[:, None]
     key = jnp.where(valid.T, (key & ~low) | target, empty)
-    slots = []
-    for _ in range(min(k, t)):
-        best = jnp.min(key, axis=0, keepdims=True)
-        slots.append(best[0])
-        key = jnp.where(key == best, empty, key)
+    # Valid keys are unique (the index is part of the key), so the s-th nearest is the smallest
+    # key above the (s-1)-th: every slot is one reduction over the same array.
+    slots = [jnp.min(key, axis=0)]
+    for _ in range(min(k, t) - 1):
+        slots.append(jnp.min(jnp.where(key > slots[-1][None, :], key, empty), axis=0))
     best = jnp.stack(slots, axis=-1)
     present = best != empty
     idx = jnp.where(present, best & low, 0)
@@ -77,10 +77,9 @@ def pair_features(
     vel_obs: chex.Array,
     heading_tgt: chex.Array,
     vel_tgt: chex.Array,
-    sign: float,
-    params: EnvParams,
 ) -> chex.Array:
-    """Normalised slot features of every observer-target pair, channel-first f32[SLOT_DIM, m, t].
+    """Unnormalised slot features of every observer-target pair, f32[SLOT_DIM, m, t]:
+    Δx, Δy (m, world frame), ψ_ji, φ_ji (rad), Δv_ji (m/s), Δr_ji (m), 1.
 
     XLA fuses this into the gather that selects the slots, so only selected entries are
     evaluated; one gather of a channel-first table is much cheaper than a gather per channel.
@@ -88,29 +87,42 @@ def pair_features(
     rel_heading = wrap_angle(heading_tgt[None, :] - heading_obs[:, None])
     dvx = vel_tgt[None, :, 0] - vel_obs[:, None, 0]
     dvy = vel_tgt[None, :, 1] - vel_obs[:, None, 1]
-    r = params.radar_range
     return jnp.stack(
         [
-            sign * table.dx / r,
-            sign * table.dy / r,
-            rel_heading / jnp.pi,
-            safe_arccos(table.cos_aspect) / jnp.pi,
-            jnp.sqrt(dvx * dvx + dvy * dvy) / params.speed_max,
-            table.dist / r,
+            table.dx,
+            table.dy,
+            rel_heading,
+            safe_arccos(table.cos_aspect),
+            jnp.sqrt(dvx * dvx + dvy * dvy),
+            table.dist,
             jnp.ones_like(table.dist),
         ]
     )
 
 
-def slot_features(features: chex.Array, idx: chex.Array, present: chex.Array) -> chex.Array:
-    """Gathers `pair_features` f32[C, m, t] at idx i32[m, k] -> f32[m, k, C], zero where empty."""
+def slot_scale(sign: float, params: EnvParams) -> chex.Array:
+    """Per-channel normalisation f32[SLOT_DIM] of `pair_features`, with the team-frame sign."""
+    r = params.radar_range
+    return jnp.stack(
+        [sign / r, sign / r, 1 / jnp.pi, 1 / jnp.pi, 1 / params.speed_max, 1 / r, 1.0]
+    ).astype(jnp.float32)
+
+
+def slot_features(
+    features: chex.Array, idx: chex.Array, present: chex.Array, scale: chex.Array
+) -> chex.Array:
+    """Selected, normalised slots f32[m, k, C] of `pair_features` f32[C, m, t] at idx i32[m, k];
+    zero where empty."""
     c, m, _ = features.shape
     k = idx.shape[1]
     ch = jnp.broadcast_to(jnp.arange(c)[None, None, :], (m, k, c))
     row = jnp.broadcast_to(jnp.arange(m)[:, None, None], (m, k, c))
     col = jnp.broadcast_to(idx[:, :, None], (m, k, c))
-    slots = features[ch, row, col]
-    return jnp.where(present[..., None], slots, 0.0)
+    slots = jnp.where(present[..., None], features[ch, row, col], 0.0)
+    # Normalising by a (diagonal) matrix product is deliberate: XLA never fuses a dot into its
+    # consumer, so the slots are computed in their own loop rather than element by element
+    # inside the observation's concatenation (about 8% faster for a whole step).
+    return jnp.einsum("mkc,cd->mkd", slots, jnp.diag(scale))
 
 
 def position_scale(params: EnvParams) -> chex.Array:

@@ -6,7 +6,6 @@ import math
 from typing import Any, NamedTuple
 
 import chex
-import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -176,12 +175,14 @@ class PursuitEvasion:
         )
         winner = jnp.where(done, winner, -2).astype(jnp.int32)
 
-        # REWARD (eq. 16-19) over each camp's observed enemies O_j at the engagement
+        # REWARD (eq. 16-19) over each camp's observed enemies O_j: the enemy slots of the
+        # returned observation (survivors of this step), one selection for both
         reward, enemy_slots = [], []
         for camp, table, other, lk, ct in zip(self._camps, tables, tables[::-1], locked, caught):
             radar = table.dist < params.radar_range
-            valid0 = alive0[camp.own][:, None] & alive0[camp.enemy][None, :] & radar
-            idx, present = observation.nearest(table.dist, valid0, self.n_obs)
+            valid = alive0[camp.own][:, None] & alive1[camp.enemy][None, :] & radar
+            idx, present = observation.nearest(table.dist, valid, self.n_obs)
+            enemy_slots.append((idx, present))
             slot = observation.gather_slots(
                 jnp.stack(
                     [lk.astype(jnp.float32), table.dist, table.cos_aspect, other.cos_aspect.T],
@@ -202,8 +203,6 @@ class PursuitEvasion:
             r_ep = rewards.episode_reward(done, winner, camp.team, params)
             total = r_catch + r_def + params.advantage_weight * r_adv + r_ep
             reward.append(jnp.where(alive0[camp.own], total, 0.0))
-            valid1 = alive1[camp.own][:, None] & alive1[camp.enemy][None, :] & radar
-            enemy_slots.append(observation.nearest(table.dist, valid1, self.n_obs))
 
         new_state = EnvState(pos=pos, heading=heading, roll=roll, speed=speed, alive=alive1, t=t)
         obs = self._observe(kin, alive1, tables, enemy_slots, params)
@@ -251,18 +250,14 @@ class PursuitEvasion:
                 idx, present = observation.nearest(table.dist, valid, self.n_obs)
             else:
                 idx, present = enemy_slots[c]
+            scale = observation.slot_scale(camp.sign, params)
             enemy_feats = observation.slot_features(
                 observation.pair_features(
-                    table,
-                    kin.heading[own],
-                    kin.vel[own],
-                    kin.heading[enemy],
-                    kin.vel[enemy],
-                    camp.sign,
-                    params,
+                    table, kin.heading[own], kin.vel[own], kin.heading[enemy], kin.vel[enemy]
                 ),
                 idx,
                 present,
+                scale,
             )
             allies = geometry.pair_table(kin.pos[own], kin.direction[own], kin.pos[own])
             m = self.team_size(camp.team)
@@ -271,16 +266,11 @@ class PursuitEvasion:
             a_idx, a_present = observation.nearest(allies.dist, valid, self.n_obs_allies)
             ally_feats = observation.slot_features(
                 observation.pair_features(
-                    allies,
-                    kin.heading[own],
-                    kin.vel[own],
-                    kin.heading[own],
-                    kin.vel[own],
-                    camp.sign,
-                    params,
+                    allies, kin.heading[own], kin.vel[own], kin.heading[own], kin.vel[own]
                 ),
                 a_idx,
                 a_present,
+                scale,
             )
             own_feats = observation.own_features(
                 kin.pos[own], kin.direction[own], kin.roll[own], kin.speed[own], camp.sign, params

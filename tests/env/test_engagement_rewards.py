@@ -39,9 +39,9 @@ def test_lock_rewards_by_hand():
 
 def test_catch_with_threshold_zero_ends_the_episode():
     _, s, reward, done, info = run(tail_chase(50.0), catch_threshold=ALWAYS)
-    # Red: catch 5·1, safe 0.05, advantage 0.05, win 20. Blue: idle -0.05, caught -5,
-    # advantage -0.05, loss -20.
-    np.testing.assert_allclose(reward, [25.1, -25.1], atol=1e-5)
+    # Red: catch 5·1, safe 0.05, win 20, and no advantage: the caught enemy is gone from its
+    # observation. Blue: idle -0.05, caught -5, advantage -0.05 (red still seen), loss -20.
+    np.testing.assert_allclose(reward, [25.05, -25.1], atol=1e-5)
     np.testing.assert_array_equal(info["locks"], [[0, 2], [0, 0]])
     np.testing.assert_array_equal(info["caught"], [False, True])
     np.testing.assert_array_equal(s.alive, [True, False])
@@ -144,6 +144,17 @@ def test_catches_count_per_enemy():
     _, _, reward, _, info = jax.jit(env.step)(
         KEY, s, jnp.zeros((3, 2)), quiet_params(catch_threshold=ALWAYS)
     )
-    # Red catches both: 2 × 5, wins +20; safe +0.05; advantage over the two observed enemies.
+    # Red catches both: 2 × 5, wins +20, safe +0.05; nobody is left to observe.
     np.testing.assert_array_equal(info["locks"][0], [0, 2, 2])
-    assert 30.0 < float(reward[0]) < 30.2
+    np.testing.assert_allclose(reward[0], 30.05, atol=1e-5)
+
+
+def test_lock_reward_counts_only_surviving_observed_enemies():
+    env = PursuitEvasion(2, 1)
+    # Both red UAVs lock the single blue one; catch_threshold 0 makes both catch it.
+    s = make_state([[0.0, 0.0], [0.0, 20.0], [50.0, 10.0]], 0.0)
+    _, _, reward, _, info = jax.jit(env.step)(
+        KEY, s, jnp.zeros((3, 2)), quiet_params(catch_threshold=ALWAYS)
+    )
+    np.testing.assert_array_equal(info["locks"][:2, 2], [2, 2])
+    np.testing.assert_allclose(reward[:2], [25.05, 25.05], atol=1e-5)
