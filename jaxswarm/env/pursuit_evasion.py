@@ -285,7 +285,7 @@ class PursuitEvasion:
         self, state: EnvState, team: int | chex.Array, params: EnvParams | None = None
     ) -> chex.Array:
         """Team-centric critic input f32[n, GLOBAL_DIM]: every UAV's absolute features in
-        `team`'s frame, own camp's rows first, dead rows zero except nothing (alive flag 0).
+        `team`'s frame, own camp's rows first; a dead UAV's row is all zero (alive flag 0 included).
 
         `team` may be a traced int (0 red, 1 blue).
         """

@@ -31,12 +31,20 @@ class AutoReset:
         return getattr(self.env, name)
 
     def step(
-        self, key: chex.PRNGKey, state: EnvState, actions: chex.Array, params: EnvParams
+        self,
+        key: chex.PRNGKey,
+        state: EnvState,
+        actions: chex.Array,
+        params: EnvParams,
+        reset_state: EnvState | None = None,
     ) -> tuple[chex.Array, EnvState, chex.Array, chex.Array, dict[str, Any]]:
+        """As `PursuitEvasion.step`; a finished episode restarts from `reset_state` if given,
+        else from a fresh `reset_state(key)`."""
         key_step, key_reset = jax.random.split(key)
         final_obs, final_state, reward, done, info = self.env.step(key_step, state, actions, params)
-        state_reset = self.env.reset_state(key_reset, params)
-        next_state = jax.tree.map(lambda r, s: jnp.where(done, r, s), state_reset, final_state)
+        if reset_state is None:
+            reset_state = self.env.reset_state(key_reset, params)
+        next_state = jax.tree.map(lambda r, s: jnp.where(done, r, s), reset_state, final_state)
         obs = self.env.observe(next_state, params)
         info = dict(info, final_obs=final_obs, final_state=final_state)
         return obs, next_state, reward, done, info

@@ -9,7 +9,7 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from jaxswarm.env import EnvParams, EnvState, PursuitEvasion
+from jaxswarm.env import AutoReset, EnvParams, EnvState, PursuitEvasion
 
 
 def agent_names(env: PursuitEvasion) -> list[str]:
@@ -87,13 +87,10 @@ class JaxMARLEnv:
         actions: dict[str, chex.Array],
         reset_state: EnvState | None = None,
     ):
-        key_step, key_reset = jax.random.split(key)
         stacked = jnp.stack([jnp.asarray(actions[a], jnp.float32) for a in self.agents])
-        _, next_state, reward, done, info = self.env.step(key_step, state, stacked, self.params)
-        if reset_state is None:
-            reset_state = self.env.reset_state(key_reset, self.params)
-        next_state = jax.tree.map(lambda r, s: jnp.where(done, r, s), reset_state, next_state)
-        obs = self.env.observe(next_state, self.params)
+        obs, next_state, reward, done, info = AutoReset(self.env).step(
+            key, state, stacked, self.params, reset_state
+        )
         agent_done = done | ~state.alive | info["caught"] | info["out_of_arena"]
         dones = dict(self._to_dict(agent_done), __all__=done)
         info = {k: v for k, v in info.items() if k in ("terminated", "truncated", "winner")}
