@@ -40,3 +40,76 @@ def test_bad_policy_is_a_clean_error(tmp_path):
 
 def test_unknown_command():
     assert main(["fly"]) == 2
+
+
+TRAIN_ARGS = [
+    "--total-env-steps", "192", "--num-envs", "4", "--rollout-len", "4",
+    "--updates-per-rollout", "1", "--batch-size", "8", "--buffer-size", "512",
+    "--warmup-env-steps", "32", "--chunk-env-steps", "96", "--eval-episodes", "2",
+    "--team-size", "2", "--n-obs", "2", "--n-obs-allies", "1",
+    "--smfmarl.actor-hidden", "8", "--smfmarl.critic-hidden", "8",
+    "--smfmarl.head-width", "4", "--smfmarl.embed-dim", "3",
+]  # fmt: skip
+
+
+def test_train_writes_a_run_that_resumes_exactly_and_loads_as_a_policy(tmp_path):
+    import jax
+    import numpy as np
+
+    import jaxswarm
+
+    out = tmp_path / "run"
+    assert main(["train", *TRAIN_ARGS, "--out", str(out)]) == 0
+    for name in ("config.json", "metrics.jsonl", "curves.png", "final.json"):
+        assert (out / name).stat().st_size > 0, name
+    records = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
+    assert [r["chunk"] for r in records] == [1, 2]
+    assert {"eval_pursuit_win_rate", "eval_random_win_rate", "eval_opponent_win_rate",
+            "critic_loss", "env_steps"} <= set(records[0])  # fmt: skip
+    final = json.loads((out / "final.json").read_text())
+    assert final["env_steps"] == 192 and final["eval_episodes"] == 200
+
+    policy, params = jaxswarm.load_policy(str(out))
+    from jaxswarm.env import PursuitEvasion
+
+    obs = jax.random.normal(jax.random.key(0), (2, PursuitEvasion(2, 2, 2, 1).obs_dim))
+    actions = policy(params, obs, jax.random.key(1))
+    assert actions.shape == (2, 2) and np.all(np.abs(np.asarray(actions)) <= 1)
+
+    # Resume exactly: drop the last checkpoint (as if interrupted while writing it), resume:
+    # chunk 2 is replayed, its stale metrics replaced, and the policy is the same.
+    import shutil
+
+    shutil.rmtree(out / "checkpoints" / "2")
+    assert main(["train", *TRAIN_ARGS, "--out", str(out), "--resume"]) == 0
+    _, resumed = jaxswarm.load_policy(str(out))
+    for a, b in zip(jax.tree.leaves(params), jax.tree.leaves(resumed)):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)
+    lines = (out / "metrics.jsonl").read_text().splitlines()
+    assert [json.loads(line)["chunk"] for line in lines] == [1, 2]
+
+
+def test_train_refuses_bad_input_cleanly(tmp_path):
+    out = tmp_path / "run"
+    cases = [
+        (["--num-envs", "3"], "num_envs"),
+        (["--resume"], "no run"),
+    ]
+    for extra, message in cases:
+        proc = subprocess.run(
+            [sys.executable, "-m", "jaxswarm", "train", *TRAIN_ARGS, "--out", str(out), *extra],
+            capture_output=True,
+            text=True,
+        )
+        assert proc.returncode == 2, proc.stderr
+        assert message in proc.stderr and "Traceback" not in proc.stderr
+    assert not (out / "config.json").exists()
+
+
+def test_load_policy_of_a_missing_run_is_a_clear_error(tmp_path):
+    import pytest
+
+    import jaxswarm
+
+    with pytest.raises(FileNotFoundError, match="not a training run"):
+        jaxswarm.load_policy(str(tmp_path / "nothing"))

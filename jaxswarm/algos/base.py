@@ -1,0 +1,59 @@
+"""What the trainer needs from an algorithm: a batch layout and four pure functions.
+
+Every algorithm (SMFMARL and the baselines that plug in later) is an `Algorithm`: the trainer
+collects, stores and samples data the same way for all of them and never branches on which one
+it runs.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+import chex
+
+
+class TeamBatch(NamedTuple):
+    """Team transitions, each in its own camp's frame (B transitions of one camp of N agents).
+
+    Attributes:
+        obs: f32[B, N, obs_dim] the camp's observations; next_obs likewise after the step.
+        state: f32[B, S] flattened team-centric global state; next_state likewise.
+        actions: f32[B, N, action_dim] actions taken (env scale, in [-1, 1]).
+        alive: bool[B, N] before the step; next_alive after it.
+        reward: f32[B] team reward (sum over the camp's agents, times the reward scale).
+        terminated: f32[B] 1 where the episode ended by elimination (no bootstrap); truncation
+            bootstraps.
+        weights: f32[B] importance weights (all one without prioritised replay).
+    """
+
+    obs: chex.Array
+    state: chex.Array
+    actions: chex.Array
+    alive: chex.Array
+    reward: chex.Array
+    terminated: chex.Array
+    next_obs: chex.Array
+    next_state: chex.Array
+    next_alive: chex.Array
+    weights: chex.Array
+
+
+class Algorithm(NamedTuple):
+    """An algorithm as pure functions over its own state pytree (parameters, targets,
+    optimiser states).
+
+    init(key) -> algo_state
+    act(policy_params, obs f32[..., N, obs_dim], key, sigma) -> actions f32[..., N, 2] with
+        exploration noise of scale sigma (the learner's and the frozen opponent's alike)
+    update(algo_state, batch: TeamBatch, key) -> (algo_state, metrics dict, priorities f32[B])
+    policy(policy_params, obs f32[N, obs_dim], key) -> actions f32[N, 2]: the greedy policy,
+        in the same form as the reference policies of `jaxswarm.policies`
+    policy_params(algo_state) -> policy_params (what an opponent copy or a checkpoint keeps)
+    """
+
+    init: Callable[[chex.PRNGKey], Any]
+    act: Callable[[Any, chex.Array, chex.PRNGKey, chex.Array], chex.Array]
+    update: Callable[[Any, TeamBatch, chex.PRNGKey], tuple[Any, dict[str, chex.Array], chex.Array]]
+    policy: Callable[[Any, chex.Array, chex.PRNGKey], chex.Array]
+    policy_params: Callable[[Any], Any]

@@ -1,0 +1,289 @@
+"""SMFMARL: a deterministic actor with a Shapley mean-field critic (SPEC §2.2-2.3).
+
+Critic ("coalition TD", the default): the value v_φ(s, m, c) of every distinct sampled coalition
+(the N_alive + 1 prefixes of each of the K random orders, so each coalition counts once),
+computed from the buffer's actions, regresses onto one team target
+    y = R + γ (1 − terminated) v_φ̄(s′, ā′, N′_alive / N),
+ā′ the mean target-actor action of the alive agents. "sum_td" (the SQDDPG form) regresses the
+sum of the agents' Shapley credits (eq. 14) onto R + γ (1 − terminated) Σ_i Q̄^sh_i(s′, a′).
+
+Actor: maximise the mean over alive i and samples k of v_φ(s, (S_{k,i} + μ_θ(o_i)) / (n_{k,i} + 1),
+(n_{k,i} + 1) / N), S_{k,i} the sum of the teammates' current-policy actions over C_{k,i}, held
+fixed; plus a small L2 on the pre-tanh outputs.
+
+K = 0 is plain mean-field actor-critic: the one coalition of agent i is every other alive agent.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Literal
+
+import chex
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from jaxswarm import networks, shapley
+from jaxswarm.algos.base import Algorithm, TeamBatch
+
+ACTION_DIM = 2
+
+
+@dataclasses.dataclass(frozen=True)
+class SMFMARLConfig:
+    """SMFMARL hyper-parameters (defaults of SPEC §2.4).
+
+    Attributes:
+        num_coalitions: K, coalition samples per transition and update (0: plain mean field).
+        critic_loss: "coalition_td" (default) or "sum_td" (SQDDPG form).
+        gamma: discount. tau: Polyak rate of the target networks.
+        actor_lr, critic_lr: Adam learning rates. grad_clip: global-norm clip of each update.
+        actor_hidden: widths of the actor's hidden layers.
+        critic_hidden: widths of the critic's state encoder.
+        head_width: width of the critic's hidden layer on [h, m, c].
+        action_l2: weight of the L2 penalty on the actor's pre-tanh outputs.
+        mean_field: what a coalition's mean field averages. "action": its members' actions,
+            eq. 13 as written. "embedding" (default): learned features φ(o_j, a_j) of each
+            member's observation and action (f32[embed_dim]); with φ(o, a) = a it is eq. 13.
+            With raw actions the critic cannot tell which agent did what, and every agent's
+            actor gradient points the same way (see docs/design.md).
+    """
+
+    num_coalitions: int = 5
+    critic_loss: Literal["coalition_td", "sum_td"] = "coalition_td"
+    gamma: float = 0.99
+    tau: float = 0.005
+    actor_lr: float = 1e-4
+    critic_lr: float = 5e-4
+    grad_clip: float = 10.0
+    actor_hidden: tuple[int, ...] = (256, 256)
+    critic_hidden: tuple[int, ...] = (256, 256)
+    head_width: int = 64
+    mean_field: Literal["action", "embedding"] = "embedding"
+    embed_dim: int = 16
+    action_l2: float = 1e-3
+
+    def __post_init__(self):
+        checks = [
+            (self.num_coalitions >= 0, "num_coalitions must be >= 0"),
+            (
+                self.critic_loss in ("coalition_td", "sum_td"),
+                "critic_loss must be coalition_td or sum_td",
+            ),
+            (0.0 <= self.gamma < 1.0, "gamma must be in [0, 1)"),
+            (0.0 < self.tau <= 1.0, "tau must be in (0, 1]"),
+            (self.actor_lr > 0 and self.critic_lr > 0, "learning rates must be > 0"),
+            (self.grad_clip > 0, "grad_clip must be > 0"),
+            (
+                len(self.actor_hidden) >= 1 and min(self.actor_hidden) >= 1,
+                "actor_hidden must be positive widths",
+            ),
+            (
+                len(self.critic_hidden) >= 1 and min(self.critic_hidden) >= 1,
+                "critic_hidden must be positive widths",
+            ),
+            (self.head_width >= 1, "head_width must be >= 1"),
+            (self.mean_field in ("action", "embedding"), "mean_field must be action or embedding"),
+            (self.embed_dim >= 1, "embed_dim must be >= 1"),
+            (self.action_l2 >= 0, "action_l2 must be >= 0"),
+        ]
+        for ok, message in checks:
+            if not ok:
+                raise ValueError(f"smfmarl: {message}")
+
+
+@struct.dataclass
+class SMFMARLState:
+    actor: Any
+    critic: Any
+    actor_target: Any
+    critic_target: Any
+    actor_opt: Any
+    critic_opt: Any
+
+
+def coalition_actor_values(value_fn, masks: chex.Array, actions: chex.Array) -> chex.Array:
+    """f32[K, N]: v at agent i joining C_{k,i}, with the coalition's actions held fixed.
+
+    value_fn(mean f32[K, N, d], frac f32[K, N]) -> f32[K, N]. Agent i's value depends on
+    actions[i] only: the teammates' sum is taken through `stop_gradient`.
+    """
+    n = actions.shape[0]
+    weights = masks.astype(actions.dtype)
+    others = jax.lax.stop_gradient(jnp.einsum("kij,jd->kid", weights, actions))
+    count = jnp.sum(weights, axis=-1) + 1.0
+    return value_fn((others + actions[None]) / count[..., None], count / n)
+
+
+def team_mean(actions: chex.Array, alive: chex.Array) -> tuple[chex.Array, chex.Array]:
+    """(ā f32[..., d], N_alive f32[...]): the mean action of the alive agents."""
+    count = jnp.sum(alive, axis=-1).astype(actions.dtype)
+    total = jnp.sum(jnp.where(alive[..., None], actions, 0.0), axis=-2)
+    return total / jnp.maximum(count, 1.0)[..., None], count
+
+
+def make_smfmarl(config: SMFMARLConfig, obs_dim: int, state_dim: int, team_size: int) -> Algorithm:
+    """SMFMARL for camps of `team_size` agents with observations f32[obs_dim] and team-centric
+    global states f32[state_dim]."""
+    n = team_size
+    k = config.num_coalitions
+    embed_dim = config.embed_dim if config.mean_field == "embedding" else 0
+
+    def make_actor(key: chex.PRNGKey) -> networks.Actor:
+        return networks.Actor(obs_dim, config.actor_hidden, ACTION_DIM, rngs=networks.Rngs(key))
+
+    def make_critic(key: chex.PRNGKey) -> networks.MeanFieldCritic:
+        return networks.MeanFieldCritic(
+            state_dim,
+            config.critic_hidden,
+            config.head_width,
+            ACTION_DIM,
+            rngs=networks.Rngs(key),
+            obs_dim=obs_dim,
+            embed_dim=embed_dim,
+        )
+
+    actor_def, _ = networks.split(make_actor(jax.random.key(0)))
+    critic_def, _ = networks.split(make_critic(jax.random.key(0)))
+    actor_tx = optax.chain(optax.clip_by_global_norm(config.grad_clip), optax.adam(config.actor_lr))
+    critic_tx = optax.chain(
+        optax.clip_by_global_norm(config.grad_clip), optax.adam(config.critic_lr)
+    )
+
+    def coalitions(key: chex.PRNGKey, alive: chex.Array) -> tuple[chex.Array, chex.Array]:
+        """Fresh orders per transition: (ranks f32[B, K, N], masks bool[B, K, N, N]); with
+        K = 0 the single coalition of each agent is every other alive agent."""
+        if k == 0:
+            return jnp.zeros(alive.shape[:1] + (0,) + alive.shape[1:]), jax.vmap(
+                shapley.grand_coalition_masks
+            )(alive)
+        keys = jax.random.split(key, alive.shape[0])
+        u = jax.vmap(shapley.coalition_ranks, in_axes=(0, 0, None))(keys, alive, k)
+        return u, jax.vmap(shapley.masks_from_ranks)(u, alive)
+
+    def init(key: chex.PRNGKey) -> SMFMARLState:
+        key_actor, key_critic = jax.random.split(key)
+        _, actor = networks.split(make_actor(key_actor))
+        _, critic = networks.split(make_critic(key_critic))
+        return SMFMARLState(
+            actor, critic, actor, critic, actor_tx.init(actor), critic_tx.init(critic)
+        )
+
+    def policy(actor_params, obs: chex.Array, key: chex.PRNGKey) -> chex.Array:
+        del key
+        return jnp.tanh(networks.merge(actor_def, actor_params)(obs))
+
+    def act(actor_params, obs: chex.Array, key: chex.PRNGKey, sigma: chex.Array) -> chex.Array:
+        a = policy(actor_params, obs, key)
+        return jnp.clip(a + sigma * jax.random.normal(key, a.shape), -1.0, 1.0)
+
+    def credits(critic, z, masks, items, alive):
+        """Q^sh f32[B, N] (eq. 14) for encoded states z f32[B, H]."""
+
+        def one(z_b, masks_b, items_b, alive_b):
+            value = lambda mean, frac: critic.head(z_b, mean, frac)
+            return shapley.shapley_mean_field_q(value, items_b, alive_b, masks_b)
+
+        return jax.vmap(one)(z, masks, items, alive)
+
+    def coalition_values(critic, z, masks, items, alive):
+        """(v f32[B, P], valid f32[B, P]) of every distinct sampled coalition, each once: the
+        coalitions C_{k,i} of the alive agents (in each order, its prefixes of sizes 0 to
+        N_alive − 1) and the grand coalition once per order; with K = 0 the grand coalition.
+
+        The last entry of v is v(s, ā_all, N_alive / N), from which priorities are taken.
+        """
+        mean_all, count_all = team_mean(items, alive)
+        v_all = critic.head(z, mean_all, count_all / n)  # [B]
+        if k == 0:
+            return v_all[:, None], jnp.ones_like(v_all)[:, None]
+        means, count = jax.vmap(shapley.coalition_means, in_axes=(0, 0, None))(
+            masks, items, False
+        )  # [B, K, N, d], [B, K, N]
+        v = critic.head(z[:, None, None, :], means, count / n)  # [B, K, N]
+        batch = v.shape[0]
+        valid = jnp.broadcast_to(alive[:, None, :], v.shape).astype(v.dtype).reshape(batch, -1)
+        grand_weight = jnp.full((batch, 1), float(k))  # one grand coalition per order
+        v = jnp.concatenate([v.reshape(batch, -1), v_all[:, None]], axis=-1)
+        return v, jnp.concatenate([valid, grand_weight], axis=-1)
+
+    def update(state: SMFMARLState, batch: TeamBatch, key: chex.PRNGKey):
+        key_now, key_next = jax.random.split(key)
+        u, masks = coalitions(key_now, batch.alive)
+        alive_f = batch.alive.astype(jnp.float32)
+
+        # TARGET
+        critic_t = networks.merge(critic_def, state.critic_target)
+        a_next = critic_t.items(batch.next_obs, policy(state.actor_target, batch.next_obs, None))
+        if config.critic_loss == "sum_td" and k > 0:
+            z_next = critic_t.encode(batch.next_state)
+            _, masks_next = coalitions(key_next, batch.next_alive)
+            v_next = jnp.sum(credits(critic_t, z_next, masks_next, a_next, batch.next_alive), -1)
+        else:
+            mean_next, count_next = team_mean(a_next, batch.next_alive)
+            v_next = critic_t(batch.next_state, mean_next, count_next / n)
+        y = jax.lax.stop_gradient(batch.reward + config.gamma * (1.0 - batch.terminated) * v_next)
+
+        # CRITIC
+        def critic_loss(params):
+            critic = networks.merge(critic_def, params)
+            z = critic.encode(batch.state)  # [B, H]
+            items = critic.items(batch.obs, batch.actions)  # [B, N, item_dim]
+            if config.critic_loss == "sum_td" and k > 0:
+                pred = jnp.sum(credits(critic, z, masks, items, batch.alive), -1)
+                per_transition = (pred - y) ** 2
+                mean_all, count_all = team_mean(items, batch.alive)
+                v_all = critic.head(z, mean_all, count_all / n)
+            else:
+                v, valid = coalition_values(critic, z, masks, items, batch.alive)
+                per_transition = jnp.sum(valid * (v - y[:, None]) ** 2, -1) / jnp.sum(valid, -1)
+                v_all = v[:, -1]
+            loss = jnp.mean(batch.weights * per_transition)
+            return loss, (z, v_all)
+
+        (loss_c, (z, v_all)), grads = jax.value_and_grad(critic_loss, has_aux=True)(state.critic)
+        c_updates, critic_opt = critic_tx.update(grads, state.critic_opt, state.critic)
+        critic_params = optax.apply_updates(state.critic, c_updates)
+
+        # ACTOR (against the critic before this step's update, as in DDPG)
+        critic = networks.merge(critic_def, state.critic)
+        z = jax.lax.stop_gradient(z)
+
+        def actor_loss(params):
+            pre = networks.merge(actor_def, params)(batch.obs)  # [B, N, d]
+            a = critic.items(batch.obs, jnp.tanh(pre))
+
+            def one(z_b, masks_b, a_b):
+                value = lambda mean, frac: critic.head(z_b, mean, frac)
+                return coalition_actor_values(value, masks_b, a_b)
+
+            v = jax.vmap(one)(z, masks, a)  # [B, K, N]
+            valid = jnp.broadcast_to(alive_f[:, None, :], v.shape)
+            objective = jnp.sum(valid * v) / jnp.maximum(jnp.sum(valid), 1.0)
+            return -objective + config.action_l2 * jnp.mean(pre**2), objective
+
+        (loss_a, objective), grads = jax.value_and_grad(actor_loss, has_aux=True)(state.actor)
+        a_updates, actor_opt = actor_tx.update(grads, state.actor_opt, state.actor)
+        actor_params = optax.apply_updates(state.actor, a_updates)
+
+        polyak = lambda new, old: optax.incremental_update(new, old, config.tau)
+        new_state = SMFMARLState(
+            actor=actor_params,
+            critic=critic_params,
+            actor_target=polyak(actor_params, state.actor_target),
+            critic_target=polyak(critic_params, state.critic_target),
+            actor_opt=actor_opt,
+            critic_opt=critic_opt,
+        )
+        metrics = {
+            "critic_loss": loss_c,
+            "actor_loss": loss_a,
+            "q_mean": objective,
+            "target_mean": jnp.mean(y),
+        }
+        priorities = jnp.abs(y - v_all)
+        return new_state, metrics, priorities
+
+    return Algorithm(init, act, update, policy, lambda state: state.actor)

@@ -1,0 +1,127 @@
+"""Checkpoints of a training run (orbax): the whole train state, and the policy on its own.
+
+This is the only module that imports orbax. A run directory holds `checkpoints/<step>/` with
+two items: "state" (every array of the `TrainState`: parameters, optimiser, replay buffer,
+opponent, env states, keys, counters, so a resumed run continues exactly) and "policy" (the
+learner's policy parameters, which is all `jaxswarm.load_policy` reads).
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import jax
+import orbax.checkpoint as ocp
+
+ITEMS = ("state", "policy")
+
+
+def _is_key(x: Any) -> bool:
+    return hasattr(x, "dtype") and jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key)
+
+
+def _to_saveable(tree: Any) -> Any:
+    """Typed PRNG keys become their raw uint32 data (orbax stores plain arrays)."""
+    return jax.tree.map(lambda x: jax.random.key_data(x) if _is_key(x) else x, tree)
+
+
+def _from_saveable(tree: Any, like: Any) -> Any:
+    return jax.tree.map(
+        lambda x, ref: jax.random.wrap_key_data(x) if _is_key(ref) else x, tree, like
+    )
+
+
+def _abstract(tree: Any) -> Any:
+    return jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype), _to_saveable(tree))
+
+
+class Checkpointer:
+    """Saves and restores (state, policy) pairs under `run_dir/checkpoints`, keeping the last
+    `keep`. Saving is asynchronous: training goes on while the files are written, and a
+    checkpoint only becomes visible once complete."""
+
+    def __init__(self, run_dir: str, keep: int = 1):
+        path = os.path.abspath(os.path.join(run_dir, "checkpoints"))
+        options = ocp.CheckpointManagerOptions(max_to_keep=keep, create=True)
+        self.manager = ocp.CheckpointManager(path, options=options, item_names=ITEMS)
+
+    def latest_step(self) -> int | None:
+        return self.manager.latest_step()
+
+    def save(self, step: int, state: Any, policy: Any) -> None:
+        self.manager.save(
+            step,
+            args=ocp.args.Composite(
+                state=ocp.args.StandardSave(_to_saveable(state)),
+                policy=ocp.args.StandardSave(_to_saveable(policy)),
+            ),
+        )
+
+    def restore(self, like_state: Any, step: int | None = None) -> tuple[int, Any]:
+        """(step, state) of checkpoint `step` (default: the latest), shaped like `like_state`.
+
+        Raises FileNotFoundError when there is none and ValueError when its arrays do not match
+        `like_state` (a different config).
+        """
+        step = self.latest_step() if step is None else step
+        if step is None:
+            raise FileNotFoundError("no checkpoint to resume from")
+        try:
+            out = self.manager.restore(
+                step, args=ocp.args.Composite(state=ocp.args.StandardRestore(_abstract(like_state)))
+            )
+        except (ValueError, KeyError, TypeError) as err:
+            raise ValueError(f"checkpoint {step} does not match this config: {err}") from None
+        return step, _from_saveable(out["state"], like_state)
+
+    def restore_policy(self, like_policy: Any, step: int | None = None) -> Any:
+        step = self.latest_step() if step is None else step
+        if step is None:
+            raise FileNotFoundError("no checkpoint in this run directory")
+        try:
+            out = self.manager.restore(
+                step,
+                args=ocp.args.Composite(policy=ocp.args.StandardRestore(_abstract(like_policy))),
+            )
+        except (ValueError, KeyError, TypeError) as err:
+            raise ValueError(f"checkpoint {step} does not match this config: {err}") from None
+        return _from_saveable(out["policy"], like_policy)
+
+    def wait(self) -> None:
+        self.manager.wait_until_finished()
+
+    def close(self) -> None:
+        self.manager.close()
+
+
+def load_policy(run_dir: str, seed_index: int = 0):
+    """(policy_fn, params) of the last checkpoint of a training run directory.
+
+    policy_fn(params, obs f32[n_team, obs_dim], key) -> actions f32[n_team, 2], the greedy
+    policy, in the same form as the reference policies of `jaxswarm.policies`. A run over
+    several seeds holds one policy per seed: `seed_index` picks one.
+    """
+    import json
+
+    from jaxswarm.train import config_from_dict, make_train
+
+    config_path = os.path.join(run_dir, "config.json")
+    if not os.path.exists(config_path):
+        raise FileNotFoundError(f"{run_dir} is not a training run (no config.json)")
+    with open(config_path) as f:
+        config = config_from_dict(json.load(f))
+    if not 0 <= seed_index < config.num_seeds:
+        raise ValueError(f"seed_index must be in [0, {config.num_seeds}), got {seed_index}")
+    trainer = make_train(config)
+    like = jax.eval_shape(
+        lambda: jax.vmap(lambda k: trainer.algo.policy_params(trainer.algo.init(k)))(
+            jax.random.split(jax.random.key(0), config.num_seeds)
+        )
+    )
+    ckpt = Checkpointer(run_dir)
+    try:
+        params = ckpt.restore_policy(like)
+    finally:
+        ckpt.close()
+    return trainer.algo.policy, jax.tree.map(lambda x: x[seed_index], params)

@@ -1,0 +1,445 @@
+"""Self-play training: collection and learning as one compiled program (SPEC §2.4).
+
+`make_train(config)` returns a `Trainer` of pure functions over one `TrainState` pytree
+(algorithm state, frozen opponent, replay buffer, env states, key, counters):
+
+    trainer = make_train(TrainConfig())
+    state = trainer.init(jax.random.key(0))
+    state, metrics = jax.jit(trainer.chunk)(state)   # chunk_env_steps of collect + learn
+    final = jax.jit(trainer.train)(jax.random.key(0))  # the whole run in one program
+    finals = jax.jit(jax.vmap(trainer.train))(jax.random.split(key, 4))  # over seeds
+
+One iteration collects `rollout_len` steps of `num_envs` envs (a `lax.scan`), adds them to the
+buffer, then runs `updates_per_rollout` updates (a `lax.scan`). In half the envs the learner
+plays red, in the other half blue; the opposing camp acts with a frozen copy of the learner's
+policy, replaced every `selfplay_interval` env steps. Both camps explore with the same Gaussian
+noise, σ annealed linearly from `sigma_start` to `sigma_end` over the run.
+
+Replay stores one joint item per env step: the compact env state before and after the step, all
+agents' actions and each camp's team reward. A sampled item is read from both camps' frames
+(observations and team-centric global states recomputed from the states), so each item is the
+two team transitions of that step, red's and blue's, in one buffer.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+import chex
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from jaxswarm.algos import ALGORITHMS, Algorithm, SMFMARLConfig, TeamBatch
+from jaxswarm.env import EnvParams, EnvState, PursuitEvasion, VecEnv
+from jaxswarm.policies import REFERENCE_POLICIES
+from jaxswarm.replay import Replay, make_replay
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    """A training run. The CLI (`jaxswarm train`) is generated from this dataclass.
+
+    Attributes:
+        algo: algorithm name (see `jaxswarm.algos.ALGORITHMS`).
+        total_env_steps: env steps to collect (rounded up to whole chunks).
+        num_envs: parallel envs (even: the learner plays red in half, blue in the other half).
+        rollout_len: steps per env collected between learning phases.
+        updates_per_rollout: gradient updates after each collection phase.
+        batch_size: team transitions per update (even: each sampled env step gives two).
+        buffer_size: replay capacity in team transitions.
+        prioritised: prioritised replay (alpha, beta annealed from per_beta to 1).
+        warmup_env_steps: env steps of uniform random learner actions before learning starts.
+        selfplay_interval: env steps between replacements of the frozen opponent.
+        scripted_opponent, scripted_fraction: in this fraction of the envs (of each side
+            assignment) the opposing camp is the named reference policy instead of the frozen
+            copy ("" or 0 for pure self-play). Its transitions go into the buffer like any.
+        sigma_start, sigma_end: exploration noise, annealed linearly over the run.
+        reward_scale: multiplies the team reward (sum over a camp's agents) before learning.
+        chunk_env_steps: env steps per compiled chunk (logging, evaluation, checkpoint).
+        eval_episodes: episodes per evaluation match during training (both sides, even).
+        team_size, max_steps, n_obs, n_obs_allies: the env (team_size UAVs a side, episodes
+            of max_steps decision steps; every other constant at EnvParams' defaults).
+        seed, num_seeds: seeds `seed .. seed + num_seeds - 1`, run vmapped.
+        out: run directory. resume: continue the run in `out` from its last checkpoint.
+        smfmarl: SMFMARL hyper-parameters.
+    """
+
+    algo: str = "smfmarl"
+    total_env_steps: int = 400_000
+    num_envs: int = 64
+    rollout_len: int = 8
+    updates_per_rollout: int = 2
+    batch_size: int = 256
+    buffer_size: int = 500_000
+    prioritised: bool = False
+    per_alpha: float = 0.6
+    per_beta: float = 0.4
+    warmup_env_steps: int = 10_000
+    selfplay_interval: int = 100_000
+    scripted_opponent: str = "evade"
+    scripted_fraction: float = 0.25
+    sigma_start: float = 0.2
+    sigma_end: float = 0.05
+    reward_scale: float = 0.1
+    chunk_env_steps: int = 50_000
+    eval_episodes: int = 64
+    team_size: int = 15
+    max_steps: int = 100
+    n_obs: int = 5
+    n_obs_allies: int = 4
+    seed: int = 0
+    num_seeds: int = 1
+    out: str = "runs/train"
+    resume: bool = False
+    smfmarl: SMFMARLConfig = dataclasses.field(default_factory=SMFMARLConfig)
+
+    def __post_init__(self):
+        checks = [
+            (self.algo in ALGORITHMS, f"algo must be one of {sorted(ALGORITHMS)}"),
+            (self.total_env_steps >= 1, "total_env_steps must be >= 1"),
+            (self.num_envs >= 2 and self.num_envs % 2 == 0, "num_envs must be even and >= 2"),
+            (self.rollout_len >= 1, "rollout_len must be >= 1"),
+            (self.updates_per_rollout >= 0, "updates_per_rollout must be >= 0"),
+            (self.batch_size >= 2 and self.batch_size % 2 == 0, "batch_size must be even, >= 2"),
+            (
+                self.buffer_size >= 2 * self.steps_per_iteration,
+                "buffer_size must hold at least "
+                "one collection phase (2 * num_envs * rollout_len team transitions)",
+            ),
+            (0.0 <= self.per_alpha <= 1.0, "per_alpha must be in [0, 1]"),
+            (0.0 <= self.per_beta <= 1.0, "per_beta must be in [0, 1]"),
+            (self.warmup_env_steps >= 0, "warmup_env_steps must be >= 0"),
+            (self.selfplay_interval >= 1, "selfplay_interval must be >= 1"),
+            (
+                self.scripted_opponent in ("", *REFERENCE_POLICIES),
+                f"scripted_opponent must be '' or one of {sorted(REFERENCE_POLICIES)}",
+            ),
+            (0.0 <= self.scripted_fraction <= 1.0, "scripted_fraction must be in [0, 1]"),
+            (self.sigma_start >= 0 and self.sigma_end >= 0, "sigma_start/end must be >= 0"),
+            (self.reward_scale > 0, "reward_scale must be > 0"),
+            (self.chunk_env_steps >= 1, "chunk_env_steps must be >= 1"),
+            (
+                self.eval_episodes >= 2 and self.eval_episodes % 2 == 0,
+                "eval_episodes must be even and >= 2",
+            ),
+            (self.team_size >= 1, "team_size must be >= 1"),
+            (self.max_steps >= 1, "max_steps must be >= 1"),
+            (self.n_obs >= 1 and self.n_obs_allies >= 0, "n_obs must be >= 1, n_obs_allies >= 0"),
+            (self.num_seeds >= 1, "num_seeds must be >= 1"),
+        ]
+        for ok, message in checks:
+            if not ok:
+                raise ValueError(f"train: {message}")
+
+    @property
+    def steps_per_iteration(self) -> int:
+        return self.num_envs * self.rollout_len
+
+    @property
+    def iterations_per_chunk(self) -> int:
+        return max(1, math.ceil(self.chunk_env_steps / self.steps_per_iteration))
+
+    @property
+    def steps_per_chunk(self) -> int:
+        return self.iterations_per_chunk * self.steps_per_iteration
+
+    @property
+    def num_chunks(self) -> int:
+        return max(1, math.ceil(self.total_env_steps / self.steps_per_chunk))
+
+    @property
+    def algo_config(self) -> Any:
+        return getattr(self, self.algo)
+
+
+class Item(NamedTuple):
+    """One env step in the replay buffer (all agents, both camps)."""
+
+    state: EnvState
+    actions: chex.Array  # f32[n, 2]
+    reward: chex.Array  # f32[2] team rewards, red then blue (unscaled)
+    terminated: chex.Array  # bool[]
+    next_state: EnvState  # the real next state (before any auto-reset)
+
+
+@struct.dataclass
+class TrainState:
+    algo: Any
+    opponent: Any  # frozen policy params
+    buffer: Any
+    env_state: EnvState  # [num_envs, ...]
+    obs: chex.Array  # f32[num_envs, n, obs_dim]
+    key: chex.PRNGKey
+    env_steps: chex.Array  # i32[]
+    updates: chex.Array  # i32[]
+    last_swap: chex.Array  # i32[] env step of the last opponent replacement
+
+
+class Trainer(NamedTuple):
+    """init(key) -> TrainState; chunk(state) -> (state, metrics); train(key) -> (state, metrics
+    of every chunk); plus what evaluation and checkpoints need."""
+
+    config: TrainConfig
+    env: PursuitEvasion
+    params: EnvParams
+    algo: Algorithm
+    replay: Replay
+    init: Callable[[chex.PRNGKey], TrainState]
+    chunk: Callable[[TrainState], tuple[TrainState, dict[str, chex.Array]]]
+    train: Callable[[chex.PRNGKey], tuple[TrainState, dict[str, chex.Array]]]
+
+
+def team_view(
+    env: PursuitEvasion,
+    items: Item,
+    obs: chex.Array,
+    next_obs: chex.Array,
+    team: int,
+    reward_scale: float,
+) -> TeamBatch:
+    """The team transitions of `team` (0 red, 1 blue) in sampled items (leading batch axis);
+    obs / next_obs f32[B, n, obs_dim] are the items' observations of all agents."""
+    rows = slice(0, env.n_red) if team == 0 else slice(env.n_red, env.n_agents)
+    gstate = jax.vmap(env.global_state, in_axes=(0, None))
+    flat = lambda s: gstate(s, team).reshape(s.pos.shape[0], -1)
+    return TeamBatch(
+        obs=obs[:, rows],
+        state=flat(items.state),
+        actions=items.actions[:, rows],
+        alive=items.state.alive[:, rows],
+        reward=reward_scale * items.reward[:, team],
+        terminated=items.terminated.astype(jnp.float32),
+        next_obs=next_obs[:, rows],
+        next_state=flat(items.next_state),
+        next_alive=items.next_state.alive[:, rows],
+        weights=jnp.ones(items.reward.shape[0]),
+    )
+
+
+def make_train(config: TrainConfig) -> Trainer:
+    """Builds the pure functions of a run; shapes come from `config` (static)."""
+    n = config.team_size
+    env = PursuitEvasion(n, n, config.n_obs, config.n_obs_allies)
+    params = env.default_params.replace(max_steps=config.max_steps)
+    venv = VecEnv(env, config.num_envs)
+    config_cls, build = ALGORITHMS[config.algo]
+    del config_cls
+    state_dim = (
+        env.n_agents * env.global_state(env.reset_state(jax.random.key(0), params), 0).shape[-1]
+    )
+    algo = build(config.algo_config, env.obs_dim, state_dim, n)
+    replay = make_replay(
+        capacity=config.buffer_size // 2,
+        min_size=max(config.batch_size // 2, 1),
+        batch_size=config.batch_size // 2,
+        prioritised=config.prioritised,
+        alpha=config.per_alpha,
+    )
+    half = config.num_envs // 2
+    n_scripted = round(config.scripted_fraction * half) if config.scripted_opponent else 0
+    # the first n_scripted envs of each side assignment face the scripted policy
+    scripted = (jnp.arange(config.num_envs) % half) < n_scripted
+    scripted_fn = REFERENCE_POLICIES.get(config.scripted_opponent)
+    total_steps = config.num_chunks * config.steps_per_chunk
+
+    def sides(x: chex.Array) -> tuple[chex.Array, chex.Array]:
+        """Split f32[E, n, ...] into (learner rows, opponent rows), each f32[E, N, ...]: the
+        learner is red in the first half of the envs and blue in the second."""
+        red, blue = x[:, :n], x[:, n:]
+        learner = jnp.concatenate([red[:half], blue[half:]])
+        opponent = jnp.concatenate([blue[:half], red[half:]])
+        return learner, opponent
+
+    def unsides(learner: chex.Array, opponent: chex.Array) -> chex.Array:
+        red = jnp.concatenate([learner[:half], opponent[half:]])
+        blue = jnp.concatenate([opponent[:half], learner[half:]])
+        return jnp.concatenate([red, blue], axis=1)
+
+    def init(key: chex.PRNGKey) -> TrainState:
+        key_algo, key_env, key_run = jax.random.split(key, 3)
+        algo_state = algo.init(key_algo)
+        obs, env_state = venv.reset(key_env, params)
+        example = Item(
+            state=jax.tree.map(lambda x: x[0], env_state),
+            actions=jnp.zeros((env.n_agents, 2)),
+            reward=jnp.zeros(2),
+            terminated=jnp.array(False),
+            next_state=jax.tree.map(lambda x: x[0], env_state),
+        )
+        zero = jnp.array(0, jnp.int32)
+        return TrainState(
+            algo=algo_state,
+            opponent=algo.policy_params(algo_state),
+            buffer=replay.init(example),
+            env_state=env_state,
+            obs=obs,
+            key=key_run,
+            env_steps=zero,
+            updates=zero,
+            last_swap=zero,
+        )
+
+    def sample_batch(buffer, key, beta):
+        sample = replay.sample(buffer, key, beta)
+        items = sample.items
+        observe = jax.vmap(env.observe, in_axes=(0, None))
+        obs, next_obs = observe(items.state, params), observe(items.next_state, params)
+        views = [team_view(env, items, obs, next_obs, t, config.reward_scale) for t in (0, 1)]
+        batch = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), *views)
+        weights = jnp.concatenate([sample.weights, sample.weights])
+        return batch._replace(weights=weights), sample.indices
+
+    def iteration(ts: TrainState, _):
+        key, key_roll, key_learn = jax.random.split(ts.key, 3)
+        progress = ts.env_steps / total_steps
+        sigma = config.sigma_start + (config.sigma_end - config.sigma_start) * progress
+        warm = ts.env_steps < config.warmup_env_steps
+        learner_params = algo.policy_params(ts.algo)
+
+        # COLLECT
+        def env_step(carry, key):
+            obs, env_state = carry
+            key_learner, key_opponent, key_random, key_env = jax.random.split(key, 4)
+            obs_learner, obs_opponent = sides(obs)
+            a_learner = algo.act(learner_params, obs_learner, key_learner, sigma)
+            a_random = jax.random.uniform(key_random, a_learner.shape, minval=-1.0, maxval=1.0)
+            a_learner = jnp.where(warm, a_random, a_learner)
+            a_opponent = algo.act(ts.opponent, obs_opponent, key_opponent, sigma)
+            if n_scripted:
+                a_scripted = jax.vmap(scripted_fn, in_axes=(None, 0, 0))(
+                    None, obs_opponent, jax.random.split(key_opponent, config.num_envs)
+                )
+                a_opponent = jnp.where(scripted[:, None, None], a_scripted, a_opponent)
+            actions = unsides(a_learner, a_opponent)
+            next_obs, next_state, reward, done, info = venv.step(
+                key_env, env_state, actions, params
+            )
+            item = Item(
+                state=env_state,
+                actions=actions,
+                reward=jnp.stack([reward[:, :n].sum(-1), reward[:, n:].sum(-1)], axis=-1),
+                terminated=info["terminated"],
+                next_state=info["final_state"],
+            )
+            learner_team = (jnp.arange(config.num_envs) >= half).astype(jnp.int32)
+            winner = info["winner"]
+            stats = {
+                "episodes": jnp.sum(done),
+                "wins": jnp.sum(done & (winner == learner_team)),
+                "losses": jnp.sum(done & (winner == 1 - learner_team)),
+                "learner_reward": jnp.mean(sides(reward[..., None])[0]) * n,
+            }
+            return (next_obs, next_state), (item, stats)
+
+        (obs, env_state), (items, stats) = jax.lax.scan(
+            env_step, (ts.obs, ts.env_state), jax.random.split(key_roll, config.rollout_len)
+        )
+        flat = jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), items)
+        buffer = replay.add(ts.buffer, flat)
+        env_steps = ts.env_steps + config.steps_per_iteration
+        stats = jax.tree.map(jnp.sum, stats)
+        stats["learner_reward"] = stats["learner_reward"] / config.rollout_len
+
+        # LEARN
+        beta = config.per_beta + (1.0 - config.per_beta) * progress
+
+        def learn(carry, key):
+            algo_state, buffer = carry
+            key_sample, key_update = jax.random.split(key)
+            batch, indices = sample_batch(buffer, key_sample, beta)
+            algo_state, metrics, priorities = algo.update(algo_state, batch, key_update)
+            per_item = 0.5 * (
+                priorities[: config.batch_size // 2] + priorities[config.batch_size // 2 :]
+            )
+            buffer = replay.update(buffer, indices, per_item + 1e-6)
+            return (algo_state, buffer), metrics
+
+        def do_updates(carry):
+            keys = jax.random.split(key_learn, config.updates_per_rollout)
+            carry, metrics = jax.lax.scan(learn, carry, keys)
+            return carry, jax.tree.map(jnp.mean, metrics)
+
+        def skip(carry):
+            return carry, jax.tree.map(
+                lambda s: jnp.zeros(s.shape, s.dtype),
+                jax.eval_shape(lambda c: do_updates(c)[1], carry),
+            )
+
+        ready = (~warm) & replay.can_sample(buffer) & (config.updates_per_rollout > 0)
+        (algo_state, buffer), metrics = jax.lax.cond(ready, do_updates, skip, (ts.algo, buffer))
+        updates = ts.updates + jnp.where(ready, config.updates_per_rollout, 0)
+
+        # SELF-PLAY: replace the frozen opponent at a fixed interval
+        swap = env_steps - ts.last_swap >= config.selfplay_interval
+        opponent = jax.tree.map(
+            lambda new, old: jnp.where(swap, new, old), algo.policy_params(algo_state), ts.opponent
+        )
+        last_swap = jnp.where(swap, env_steps, ts.last_swap)
+
+        ts = TrainState(
+            algo_state, opponent, buffer, env_state, obs, key, env_steps, updates, last_swap
+        )
+        metrics = dict(metrics, **stats, learning=ready.astype(jnp.float32), sigma=sigma)
+        return ts, metrics
+
+    def chunk(ts: TrainState) -> tuple[TrainState, dict[str, chex.Array]]:
+        ts, metrics = jax.lax.scan(iteration, ts, None, config.iterations_per_chunk)
+        totals = {k: jnp.sum(metrics[k]) for k in ("episodes", "wins", "losses")}
+        means = {k: jnp.mean(v) for k, v in metrics.items() if k not in totals}
+        learning = jnp.maximum(jnp.sum(metrics["learning"]), 1.0)
+        for k in ("critic_loss", "actor_loss", "q_mean", "target_mean"):
+            if k in metrics:
+                means[k] = jnp.sum(metrics[k]) / learning
+        return ts, dict(totals, **means, env_steps=ts.env_steps, updates=ts.updates)
+
+    def train(key: chex.PRNGKey):
+        ts = init(key)
+        return jax.lax.scan(lambda s, _: chunk(s), ts, None, config.num_chunks)
+
+    return Trainer(config, env, params, algo, replay, init, chunk, train)
+
+
+def config_to_dict(config: TrainConfig) -> dict[str, Any]:
+    """A JSON-able dict of a config (what a run directory's config.json holds)."""
+    return dataclasses.asdict(config)
+
+
+def config_from_dict(data: dict[str, Any]) -> TrainConfig:
+    """Inverse of `config_to_dict`; ValueError on unknown or invalid fields."""
+    data = dict(data)
+    names = {f.name for f in dataclasses.fields(TrainConfig)}
+    unknown = sorted(set(data) - names)
+    if unknown:
+        raise ValueError(f"unknown config fields {unknown}")
+    for name, (config_cls, _) in ALGORITHMS.items():
+        if name in data:
+            sub = {k: tuple(v) if isinstance(v, list) else v for k, v in dict(data[name]).items()}
+            data[name] = config_cls(**sub)
+    return TrainConfig(**data)
+
+
+def make_evaluate(trainer: Trainer, num_episodes: int):
+    """evaluate(state, key) -> {opponent: match counts}: the learner's greedy policy against the
+    frozen opponent and the reference policies, each side half the episodes."""
+    from jaxswarm.evaluate import match
+
+    algo, env, params = trainer.algo, trainer.env, trainer.params
+
+    def evaluate(ts: TrainState, key: chex.PRNGKey) -> dict[str, dict[str, chex.Array]]:
+        learner = (algo.policy, algo.policy_params(ts.algo))
+        rivals = {
+            "opponent": (algo.policy, ts.opponent),
+            "pursuit": (REFERENCE_POLICIES["pursuit"], None),
+            "random": (REFERENCE_POLICIES["random"], None),
+        }
+        keys = jax.random.split(key, len(rivals))
+        return {
+            name: match(env, params, learner, rival, k, num_episodes)
+            for (name, rival), k in zip(rivals.items(), keys)
+        }
+
+    return evaluate

@@ -1,0 +1,101 @@
+"""The self-play trainer (SPEC §2.4) on a tiny config: one compile for the module."""
+
+import dataclasses
+
+import jax
+import numpy as np
+import pytest
+
+from jaxswarm.algos import SMFMARLConfig
+from jaxswarm.train import TrainConfig, config_from_dict, config_to_dict, make_train
+
+TINY = TrainConfig(
+    total_env_steps=4 * 96,
+    num_envs=4,
+    rollout_len=4,
+    updates_per_rollout=1,
+    batch_size=8,
+    buffer_size=512,
+    warmup_env_steps=32,
+    selfplay_interval=64,
+    chunk_env_steps=96,
+    eval_episodes=2,
+    team_size=2,
+    n_obs=2,
+    n_obs_allies=1,
+    smfmarl=SMFMARLConfig(actor_hidden=(8,), critic_hidden=(8,), head_width=4, embed_dim=3),
+)
+
+
+@pytest.fixture(scope="module")
+def run():
+    trainer = make_train(TINY)
+    chunk = jax.jit(trainer.chunk)
+    state = trainer.init(jax.random.key(0))
+    states, metrics = [state], []
+    for _ in range(3):
+        state, m = chunk(state)
+        states.append(state)
+        metrics.append(m)
+    return trainer, chunk, states, metrics
+
+
+def test_chunks_count_steps_and_updates_without_retracing(run):
+    trainer, chunk, states, metrics = run
+    assert chunk._cache_size() == 1
+    per_chunk = TINY.steps_per_chunk
+    assert [int(m["env_steps"]) for m in metrics] == [per_chunk, 2 * per_chunk, 3 * per_chunk]
+    # warm-up (32 env steps = 2 iterations) without updates, then one update per iteration
+    iters = TINY.iterations_per_chunk
+    assert int(metrics[0]["updates"]) == iters - 2
+    assert int(metrics[2]["updates"]) == 3 * iters - 2
+    assert not np.allclose(
+        states[0].algo.actor["mlp"]["layers"][0]["kernel"].value,
+        states[3].algo.actor["mlp"]["layers"][0]["kernel"].value,
+    )
+
+
+def test_opponent_is_frozen_between_replacements(run):
+    trainer, _, states, _ = run
+    # selfplay_interval 64 = 4 iterations: the opponent is some earlier learner snapshot,
+    # never the live learner (the last swap happened before the last iterations' updates).
+    live = states[3].algo.actor
+    frozen = states[3].opponent
+    assert int(states[3].last_swap) % 64 == 0 and int(states[3].last_swap) > 0
+    leaf = lambda p: np.asarray(p["mlp"]["layers"][0]["kernel"].value)
+    assert not np.allclose(leaf(live), leaf(frozen))
+
+
+def test_buffer_keeps_the_real_final_state_on_truncation():
+    """max_steps 3: the item of the last step has next_state.t == 3 (not the reset state) and
+    terminated False, so the learner bootstraps from it."""
+    trainer = make_train(dataclasses.replace(TINY, max_steps=3))
+    state, _ = jax.jit(trainer.chunk)(trainer.init(jax.random.key(1)))
+    buf = state.buffer.experience
+    size = int(state.buffer.current_index) if not bool(state.buffer.is_full) else 256
+    t_next = np.asarray(buf.next_state.t[0, :size])
+    t_now = np.asarray(buf.state.t[0, :size])
+    term = np.asarray(buf.terminated[0, :size])
+    truncated = (t_next == 3) & ~term
+    assert truncated.any()
+    np.testing.assert_array_equal(t_now[truncated], 2)
+    assert np.all(t_next == t_now + 1)  # next_state is never a reset state
+
+
+def test_vmap_over_seeds_matches_single_runs():
+    trainer = make_train(dataclasses.replace(TINY, total_env_steps=96))
+    keys = jax.random.split(jax.random.key(5), 2)
+    both = jax.jit(jax.vmap(trainer.train))(keys)[0]
+    one = jax.jit(trainer.train)(keys[1])[0]
+    leaf = lambda s: np.asarray(s.algo.critic["encoder"]["layers"][0]["kernel"].value)
+    np.testing.assert_allclose(leaf(both)[1], leaf(one), rtol=2e-4, atol=2e-5)
+
+
+def test_config_round_trip_and_validation():
+    assert config_from_dict(config_to_dict(TINY)) == TINY
+    with pytest.raises(ValueError, match="num_envs"):
+        TrainConfig(num_envs=3)
+    with pytest.raises(ValueError, match="algo"):
+        TrainConfig(algo="dqn")
+    with pytest.raises(ValueError, match="unknown config fields"):
+        config_from_dict({"learning_rate": 1.0})
