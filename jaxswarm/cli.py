@@ -214,7 +214,7 @@ def train(cfg) -> dict:
     bar.close()
     ckpt.wait()
     elapsed = time.perf_counter() - t_start
-    final_eval = jax.jit(jax.vmap(make_evaluate(trainer, 200)))
+    final_eval = jax.jit(jax.vmap(make_evaluate(trainer, cfg.final_eval_episodes)))
     ev = jax.device_get(
         final_eval(state, jax.random.split(jax.random.key(cfg.seed + 20_000), cfg.num_seeds))
     )
@@ -222,7 +222,7 @@ def train(cfg) -> dict:
         "env_steps": int(np.asarray(state.env_steps)[0]),
         "updates": int(np.asarray(state.updates)[0]),
         "seconds_this_session": elapsed,
-        "eval_episodes": 200,
+        "eval_episodes": cfg.final_eval_episodes,
         "seeds": [int(s) for s in seeds],
         "eval": _jsonable(ev),
     }
@@ -231,7 +231,7 @@ def train(cfg) -> dict:
     ckpt.close()
     for name in ("random", "pursuit", "opponent"):
         rates = ", ".join(f"{r:.2f}" for r in np.atleast_1d(ev[name]["win_rate"]))
-        print(f"final win rate vs {name} (200 episodes, both sides): {rates}")
+        print(f"final win rate vs {name} ({cfg.final_eval_episodes} episodes, both sides): {rates}")
     print(
         f"run directory: {out} (config.json, metrics.jsonl, curves.png, final.json, checkpoints/)"
     )

@@ -16,7 +16,7 @@ policy, replaced every `selfplay_interval` env steps. Both camps explore with th
 noise, σ annealed linearly from `sigma_start` to `sigma_end` over the run.
 
 Replay stores one joint item per env step: the compact env state before and after the step, all
-agents' actions and each camp's team reward. A sampled item is read from both camps' frames
+agents' actions and rewards. A sampled item is read from both camps' frames
 (observations and team-centric global states recomputed from the states), so each item is the
 two team transitions of that step, red's and blue's, in one buffer.
 """
@@ -31,10 +31,11 @@ from typing import Any, NamedTuple
 import chex
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 from jaxswarm.algos import ALGORITHMS, Algorithm, SMFMARLConfig, TeamBatch
-from jaxswarm.env import EnvParams, EnvState, PursuitEvasion, VecEnv
+from jaxswarm.env import GLOBAL_DIM, EnvParams, EnvState, PursuitEvasion, VecEnv
 from jaxswarm.policies import REFERENCE_POLICIES
 from jaxswarm.replay import Replay, make_replay
 
@@ -54,13 +55,20 @@ class TrainConfig:
         prioritised: prioritised replay (alpha, beta annealed from per_beta to 1).
         warmup_env_steps: env steps of uniform random learner actions before learning starts.
         selfplay_interval: env steps between replacements of the frozen opponent.
+        opponent_pool: frozen snapshots played at once (1: the paper's single frozen copy).
+            The envs of each side assignment are split into that many groups, one snapshot
+            each; a replacement overwrites the oldest snapshot.
+        keep_initial_opponent: with a pool of 2 or more, snapshot 0 stays the initial policy
+            and replacements cycle through the others.
         scripted_opponent, scripted_fraction: in this fraction of the envs (of each side
             assignment) the opposing camp is the named reference policy instead of the frozen
-            copy ("" or 0 for pure self-play). Its transitions go into the buffer like any.
+            copy (default 0: pure self-play, as the paper). Its transitions go into the buffer
+            like any other.
         sigma_start, sigma_end: exploration noise, annealed linearly over the run.
         reward_scale: multiplies the team reward (sum over a camp's agents) before learning.
         chunk_env_steps: env steps per compiled chunk (logging, evaluation, checkpoint).
         eval_episodes: episodes per evaluation match during training (both sides, even).
+        final_eval_episodes: episodes per match of the evaluation at the end of the run.
         team_size, max_steps, n_obs, n_obs_allies: the env (team_size UAVs a side, episodes
             of max_steps decision steps; every other constant at EnvParams' defaults).
         seed, num_seeds: seeds `seed .. seed + num_seeds - 1`, run vmapped.
@@ -80,13 +88,16 @@ class TrainConfig:
     per_beta: float = 0.4
     warmup_env_steps: int = 10_000
     selfplay_interval: int = 100_000
+    opponent_pool: int = 1
+    keep_initial_opponent: bool = False
     scripted_opponent: str = "evade"
-    scripted_fraction: float = 0.25
+    scripted_fraction: float = 0.0
     sigma_start: float = 0.2
     sigma_end: float = 0.05
     reward_scale: float = 0.1
     chunk_env_steps: int = 50_000
     eval_episodes: int = 64
+    final_eval_episodes: int = 200
     team_size: int = 15
     max_steps: int = 100
     n_obs: int = 5
@@ -115,6 +126,10 @@ class TrainConfig:
             (self.warmup_env_steps >= 0, "warmup_env_steps must be >= 0"),
             (self.selfplay_interval >= 1, "selfplay_interval must be >= 1"),
             (
+                self.opponent_pool >= 1 and (self.num_envs // 2) % self.opponent_pool == 0,
+                "opponent_pool must be >= 1 and divide num_envs / 2",
+            ),
+            (
                 self.scripted_opponent in ("", *REFERENCE_POLICIES),
                 f"scripted_opponent must be '' or one of {sorted(REFERENCE_POLICIES)}",
             ),
@@ -123,8 +138,10 @@ class TrainConfig:
             (self.reward_scale > 0, "reward_scale must be > 0"),
             (self.chunk_env_steps >= 1, "chunk_env_steps must be >= 1"),
             (
-                self.eval_episodes >= 2 and self.eval_episodes % 2 == 0,
-                "eval_episodes must be even and >= 2",
+                min(self.eval_episodes, self.final_eval_episodes) >= 2
+                and self.eval_episodes % 2 == 0
+                and self.final_eval_episodes % 2 == 0,
+                "eval_episodes and final_eval_episodes must be even and >= 2",
             ),
             (self.team_size >= 1, "team_size must be >= 1"),
             (self.max_steps >= 1, "max_steps must be >= 1"),
@@ -161,7 +178,7 @@ class Item(NamedTuple):
 
     state: EnvState
     actions: chex.Array  # f32[n, 2]
-    reward: chex.Array  # f32[2] team rewards, red then blue (unscaled)
+    reward: chex.Array  # f32[n] every agent's reward (unscaled)
     terminated: chex.Array  # bool[]
     next_state: EnvState  # the real next state (before any auto-reset)
 
@@ -169,7 +186,7 @@ class Item(NamedTuple):
 @struct.dataclass
 class TrainState:
     algo: Any
-    opponent: Any  # frozen policy params
+    opponent: Any  # frozen policy params, stacked on a leading opponent_pool axis
     buffer: Any
     env_state: EnvState  # [num_envs, ...]
     obs: chex.Array  # f32[num_envs, n, obs_dim]
@@ -177,6 +194,7 @@ class TrainState:
     env_steps: chex.Array  # i32[]
     updates: chex.Array  # i32[]
     last_swap: chex.Array  # i32[] env step of the last opponent replacement
+    swaps: chex.Array  # i32[] replacements so far
 
 
 class Trainer(NamedTuple):
@@ -191,6 +209,7 @@ class Trainer(NamedTuple):
     init: Callable[[chex.PRNGKey], TrainState]
     chunk: Callable[[TrainState], tuple[TrainState, dict[str, chex.Array]]]
     train: Callable[[chex.PRNGKey], tuple[TrainState, dict[str, chex.Array]]]
+    latest_slot: Callable[[chex.Array], chex.Array]
 
 
 def team_view(
@@ -211,7 +230,8 @@ def team_view(
         state=flat(items.state),
         actions=items.actions[:, rows],
         alive=items.state.alive[:, rows],
-        reward=reward_scale * items.reward[:, team],
+        reward=reward_scale * jnp.sum(items.reward[:, rows], axis=-1),
+        agent_reward=reward_scale * items.reward[:, rows],
         terminated=items.terminated.astype(jnp.float32),
         next_obs=next_obs[:, rows],
         next_state=flat(items.next_state),
@@ -226,12 +246,8 @@ def make_train(config: TrainConfig) -> Trainer:
     env = PursuitEvasion(n, n, config.n_obs, config.n_obs_allies)
     params = env.default_params.replace(max_steps=config.max_steps)
     venv = VecEnv(env, config.num_envs)
-    config_cls, build = ALGORITHMS[config.algo]
-    del config_cls
-    state_dim = (
-        env.n_agents * env.global_state(env.reset_state(jax.random.key(0), params), 0).shape[-1]
-    )
-    algo = build(config.algo_config, env.obs_dim, state_dim, n)
+    _, build = ALGORITHMS[config.algo]
+    algo = build(config.algo_config, env.obs_dim, env.n_agents * GLOBAL_DIM, n)
     replay = make_replay(
         capacity=config.buffer_size // 2,
         min_size=max(config.batch_size // 2, 1),
@@ -242,7 +258,7 @@ def make_train(config: TrainConfig) -> Trainer:
     half = config.num_envs // 2
     n_scripted = round(config.scripted_fraction * half) if config.scripted_opponent else 0
     # the first n_scripted envs of each side assignment face the scripted policy
-    scripted = (jnp.arange(config.num_envs) % half) < n_scripted
+    scripted = (np.arange(config.num_envs) % half) < n_scripted
     scripted_fn = REFERENCE_POLICIES.get(config.scripted_opponent)
     total_steps = config.num_chunks * config.steps_per_chunk
 
@@ -259,6 +275,22 @@ def make_train(config: TrainConfig) -> Trainer:
         blue = jnp.concatenate([opponent[:half], learner[half:]])
         return jnp.concatenate([red, blue], axis=1)
 
+    pool = config.opponent_pool
+    first_ring = 1 if (config.keep_initial_opponent and pool > 1) else 0
+
+    def opponent_actions(snapshots, obs: chex.Array, key: chex.PRNGKey, sigma) -> chex.Array:
+        """Actions f32[E, N, 2] of the opposing camps: snapshot g plays group g of each side
+        assignment's envs (one batched actor call per snapshot)."""
+        grouped = obs.reshape((2, pool, half // pool) + obs.shape[1:]).swapaxes(0, 1)
+        keys = jax.random.split(key, pool)
+        a = jax.vmap(algo.act, in_axes=(0, 0, 0, None))(snapshots, grouped, keys, sigma)
+        return a.swapaxes(0, 1).reshape(obs.shape[:2] + a.shape[-1:])
+
+    def latest_slot(swaps: chex.Array) -> chex.Array:
+        """Pool index of the most recent snapshot (0 before any replacement)."""
+        ring = pool - first_ring
+        return jnp.where(swaps == 0, 0, first_ring + (swaps - 1) % ring)
+
     def init(key: chex.PRNGKey) -> TrainState:
         key_algo, key_env, key_run = jax.random.split(key, 3)
         algo_state = algo.init(key_algo)
@@ -266,14 +298,14 @@ def make_train(config: TrainConfig) -> Trainer:
         example = Item(
             state=jax.tree.map(lambda x: x[0], env_state),
             actions=jnp.zeros((env.n_agents, 2)),
-            reward=jnp.zeros(2),
+            reward=jnp.zeros(env.n_agents),
             terminated=jnp.array(False),
             next_state=jax.tree.map(lambda x: x[0], env_state),
         )
         zero = jnp.array(0, jnp.int32)
         return TrainState(
             algo=algo_state,
-            opponent=algo.policy_params(algo_state),
+            opponent=jax.tree.map(lambda x: jnp.stack([x] * pool), algo.policy_params(algo_state)),
             buffer=replay.init(example),
             env_state=env_state,
             obs=obs,
@@ -281,6 +313,7 @@ def make_train(config: TrainConfig) -> Trainer:
             env_steps=zero,
             updates=zero,
             last_swap=zero,
+            swaps=zero,
         )
 
     def sample_batch(buffer, key, beta):
@@ -308,7 +341,7 @@ def make_train(config: TrainConfig) -> Trainer:
             a_learner = algo.act(learner_params, obs_learner, key_learner, sigma)
             a_random = jax.random.uniform(key_random, a_learner.shape, minval=-1.0, maxval=1.0)
             a_learner = jnp.where(warm, a_random, a_learner)
-            a_opponent = algo.act(ts.opponent, obs_opponent, key_opponent, sigma)
+            a_opponent = opponent_actions(ts.opponent, obs_opponent, key_opponent, sigma)
             if n_scripted:
                 a_scripted = jax.vmap(scripted_fn, in_axes=(None, 0, 0))(
                     None, obs_opponent, jax.random.split(key_opponent, config.num_envs)
@@ -321,7 +354,7 @@ def make_train(config: TrainConfig) -> Trainer:
             item = Item(
                 state=env_state,
                 actions=actions,
-                reward=jnp.stack([reward[:, :n].sum(-1), reward[:, n:].sum(-1)], axis=-1),
+                reward=reward,
                 terminated=info["terminated"],
                 next_state=info["final_state"],
             )
@@ -375,13 +408,17 @@ def make_train(config: TrainConfig) -> Trainer:
 
         # SELF-PLAY: replace the frozen opponent at a fixed interval
         swap = env_steps - ts.last_swap >= config.selfplay_interval
+        slot = latest_slot(ts.swaps + 1)
         opponent = jax.tree.map(
-            lambda new, old: jnp.where(swap, new, old), algo.policy_params(algo_state), ts.opponent
+            lambda new, old: old.at[slot].set(jnp.where(swap, new, old[slot])),
+            algo.policy_params(algo_state),
+            ts.opponent,
         )
         last_swap = jnp.where(swap, env_steps, ts.last_swap)
+        swaps = ts.swaps + swap.astype(jnp.int32)
 
         ts = TrainState(
-            algo_state, opponent, buffer, env_state, obs, key, env_steps, updates, last_swap
+            algo_state, opponent, buffer, env_state, obs, key, env_steps, updates, last_swap, swaps
         )
         metrics = dict(metrics, **stats, learning=ready.astype(jnp.float32), sigma=sigma)
         return ts, metrics
@@ -400,7 +437,7 @@ def make_train(config: TrainConfig) -> Trainer:
         ts = init(key)
         return jax.lax.scan(lambda s, _: chunk(s), ts, None, config.num_chunks)
 
-    return Trainer(config, env, params, algo, replay, init, chunk, train)
+    return Trainer(config, env, params, algo, replay, init, chunk, train, latest_slot)
 
 
 def config_to_dict(config: TrainConfig) -> dict[str, Any]:
@@ -432,7 +469,10 @@ def make_evaluate(trainer: Trainer, num_episodes: int):
     def evaluate(ts: TrainState, key: chex.PRNGKey) -> dict[str, dict[str, chex.Array]]:
         learner = (algo.policy, algo.policy_params(ts.algo))
         rivals = {
-            "opponent": (algo.policy, ts.opponent),
+            "opponent": (
+                algo.policy,
+                jax.tree.map(lambda x: x[trainer.latest_slot(ts.swaps)], ts.opponent),
+            ),
             "pursuit": (REFERENCE_POLICIES["pursuit"], None),
             "random": (REFERENCE_POLICIES["random"], None),
         }

@@ -46,6 +46,7 @@ TRAIN_ARGS = [
     "--total-env-steps", "192", "--num-envs", "4", "--rollout-len", "4",
     "--updates-per-rollout", "1", "--batch-size", "8", "--buffer-size", "512",
     "--warmup-env-steps", "32", "--chunk-env-steps", "96", "--eval-episodes", "2",
+    "--final-eval-episodes", "4",
     "--team-size", "2", "--n-obs", "2", "--n-obs-allies", "1",
     "--smfmarl.actor-hidden", "8", "--smfmarl.critic-hidden", "8",
     "--smfmarl.head-width", "4", "--smfmarl.embed-dim", "3",
@@ -67,7 +68,7 @@ def test_train_writes_a_run_that_resumes_exactly_and_loads_as_a_policy(tmp_path)
     assert {"eval_pursuit_win_rate", "eval_random_win_rate", "eval_opponent_win_rate",
             "critic_loss", "env_steps"} <= set(records[0])  # fmt: skip
     final = json.loads((out / "final.json").read_text())
-    assert final["env_steps"] == 192 and final["eval_episodes"] == 200
+    assert final["env_steps"] == 192 and final["eval_episodes"] == 4
 
     policy, params = jaxswarm.load_policy(str(out))
     from jaxswarm.env import PursuitEvasion
@@ -87,6 +88,15 @@ def test_train_writes_a_run_that_resumes_exactly_and_loads_as_a_policy(tmp_path)
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)
     lines = (out / "metrics.jsonl").read_text().splitlines()
     assert [json.loads(line)["chunk"] for line in lines] == [1, 2]
+
+    # A run directory is never overwritten, and resumes only with its own config.
+    assert main(["train", *TRAIN_ARGS, "--out", str(out)]) == 2
+    changed = [*TRAIN_ARGS, "--out", str(out), "--resume", "--batch-size", "16"]
+    proc = subprocess.run(
+        [sys.executable, "-m", "jaxswarm", "train", *changed], capture_output=True, text=True
+    )
+    assert proc.returncode == 2 and "batch_size" in proc.stderr and "Traceback" not in proc.stderr
+    assert (out / "metrics.jsonl").read_text().splitlines() == lines
 
 
 def test_train_refuses_bad_input_cleanly(tmp_path):

@@ -69,28 +69,41 @@ def test_exact_shapley_hand_case():
         shapley.exact_shapley(v, 0)
 
 
-@settings(max_examples=25, deadline=None)
-@given(
-    n=st.integers(1, 9),
-    k=st.integers(1, 6),
-    seed=st.integers(0, 2**16),
-    dead=st.lists(st.booleans(), min_size=9, max_size=9),
-)
-def test_mask_form_equals_prefix_form_and_credits_telescope(n, k, seed, dead):
-    key_u, key_a = jax.random.split(jax.random.key(seed))
-    alive = ~jnp.array(dead[:n])
+def _forms(key, alive, k):
+    """(mask-form credit, prefix-form credit, v(all alive) - v(empty)) for one draw."""
+    key_u, key_a = jax.random.split(key)
+    n = alive.shape[0]
     actions = jax.random.uniform(key_a, (n, 2), minval=-1, maxval=1)
     u = shapley.coalition_ranks(key_u, alive, k)
     masks = shapley.masks_from_ranks(u, alive)
     credit = shapley.shapley_mean_field_q(value_fn, actions, alive, masks)
     prefix = shapley.prefix_shapley_mean_field_q(value_fn, actions, alive, u)
-    np.testing.assert_allclose(credit, prefix, atol=1e-5)
-    # Each sample's credits sum to v(all alive) - v(empty), so the mean does too.
     n_alive = jnp.sum(alive)
     mean_all = jnp.sum(jnp.where(alive[:, None], actions, 0), 0) / jnp.maximum(n_alive, 1)
     total = jnp.where(n_alive > 0, value_fn(mean_all, n_alive / n), value_fn(jnp.zeros(2), 0.0))
-    np.testing.assert_allclose(jnp.sum(credit), total - value_fn(jnp.zeros(2), 0.0), atol=1e-5)
-    assert np.all(np.asarray(credit)[~np.asarray(alive)] == 0)
+    return credit, prefix, total - value_fn(jnp.zeros(2), 0.0)
+
+
+_forms_jit = jax.jit(_forms, static_argnums=2)
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 2**16), dead=st.lists(st.booleans(), min_size=9, max_size=9))
+def test_mask_form_equals_prefix_form_and_credits_telescope(seed, dead):
+    alive = ~jnp.array(dead)
+    credit, prefix, total = _forms_jit(jax.random.key(seed), alive, 4)  # one compile
+    np.testing.assert_allclose(credit, prefix, atol=1e-5)
+    # Each sample's credits sum to v(all alive) - v(empty), so the mean does too.
+    np.testing.assert_allclose(jnp.sum(credit), total, atol=1e-5)
+    assert np.all(np.asarray(credit)[np.asarray(dead)] == 0)
+
+
+@pytest.mark.parametrize("n,k", [(1, 1), (2, 3), (5, 1)])
+def test_forms_agree_for_small_teams(n, k):
+    alive = jnp.ones(n, bool)
+    credit, prefix, total = _forms(jax.random.key(n), alive, k)
+    np.testing.assert_allclose(credit, prefix, atol=1e-5)
+    np.testing.assert_allclose(jnp.sum(credit), total, atol=1e-5)
 
 
 @pytest.mark.parametrize("n", [4, 5, 6])

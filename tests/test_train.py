@@ -99,3 +99,16 @@ def test_config_round_trip_and_validation():
         TrainConfig(algo="dqn")
     with pytest.raises(ValueError, match="unknown config fields"):
         config_from_dict({"learning_rate": 1.0})
+
+
+def test_opponent_pool_keeps_the_initial_policy_and_cycles_the_rest():
+    config = dataclasses.replace(TINY, opponent_pool=2, keep_initial_opponent=True)
+    trainer = make_train(config)
+    state = trainer.init(jax.random.key(2))
+    initial = jax.tree.map(lambda x: x[0], state.opponent)
+    state, _ = jax.jit(trainer.chunk)(state)
+    assert int(state.swaps) >= 1
+    leaf = lambda p: np.asarray(p["mlp"]["layers"][0]["kernel"].value)
+    np.testing.assert_array_equal(leaf(state.opponent)[0], leaf(initial))
+    assert not np.allclose(leaf(state.opponent)[1], leaf(initial))
+    assert int(trainer.latest_slot(state.swaps)) == 1

@@ -22,6 +22,7 @@ class TeamBatch(NamedTuple):
         actions: f32[B, N, action_dim] actions taken (env scale, in [-1, 1]).
         alive: bool[B, N] before the step; next_alive after it.
         reward: f32[B] team reward (sum over the camp's agents, times the reward scale).
+        agent_reward: f32[B, N] each agent's reward (times the reward scale).
         terminated: f32[B] 1 where the episode ended by elimination (no bootstrap); truncation
             bootstraps.
         weights: f32[B] importance weights (all one without prioritised replay).
@@ -32,6 +33,7 @@ class TeamBatch(NamedTuple):
     actions: chex.Array
     alive: chex.Array
     reward: chex.Array
+    agent_reward: chex.Array
     terminated: chex.Array
     next_obs: chex.Array
     next_state: chex.Array

@@ -49,10 +49,14 @@ class SMFMARLConfig:
             member's observation and action (f32[embed_dim]); with φ(o, a) = a it is eq. 13.
             With raw actions the critic cannot tell which agent did what, and every agent's
             actor gradient points the same way (see docs/design.md).
+        num_critics: 1, or 2 for clipped double-Q targets (the minimum of two target critics,
+            TD3); the actor follows the first critic.
+        target_noise: std of the clipped (at 2.5 std) Gaussian noise on the target actor's
+            actions (TD3's target policy smoothing); 0 disables.
     """
 
     num_coalitions: int = 5
-    critic_loss: Literal["coalition_td", "sum_td"] = "coalition_td"
+    critic_loss: Literal["coalition_td", "coalition_return", "sum_td"] = "coalition_td"
     gamma: float = 0.99
     tau: float = 0.005
     actor_lr: float = 1e-4
@@ -63,14 +67,16 @@ class SMFMARLConfig:
     head_width: int = 64
     mean_field: Literal["action", "embedding"] = "embedding"
     embed_dim: int = 16
+    num_critics: int = 1
+    target_noise: float = 0.0
     action_l2: float = 1e-3
 
     def __post_init__(self):
         checks = [
             (self.num_coalitions >= 0, "num_coalitions must be >= 0"),
             (
-                self.critic_loss in ("coalition_td", "sum_td"),
-                "critic_loss must be coalition_td or sum_td",
+                self.critic_loss in ("coalition_td", "coalition_return", "sum_td"),
+                "critic_loss must be coalition_td, coalition_return or sum_td",
             ),
             (0.0 <= self.gamma < 1.0, "gamma must be in [0, 1)"),
             (0.0 < self.tau <= 1.0, "tau must be in (0, 1]"),
@@ -87,6 +93,8 @@ class SMFMARLConfig:
             (self.head_width >= 1, "head_width must be >= 1"),
             (self.mean_field in ("action", "embedding"), "mean_field must be action or embedding"),
             (self.embed_dim >= 1, "embed_dim must be >= 1"),
+            (self.num_critics in (1, 2), "num_critics must be 1 or 2"),
+            (self.target_noise >= 0, "target_noise must be >= 0"),
             (self.action_l2 >= 0, "action_l2 must be >= 0"),
         ]
         for ok, message in checks:
@@ -129,6 +137,7 @@ def make_smfmarl(config: SMFMARLConfig, obs_dim: int, state_dim: int, team_size:
     global states f32[state_dim]."""
     n = team_size
     k = config.num_coalitions
+    nc = config.num_critics
     embed_dim = config.embed_dim if config.mean_field == "embedding" else 0
 
     def make_actor(key: chex.PRNGKey) -> networks.Actor:
@@ -166,7 +175,8 @@ def make_smfmarl(config: SMFMARLConfig, obs_dim: int, state_dim: int, team_size:
     def init(key: chex.PRNGKey) -> SMFMARLState:
         key_actor, key_critic = jax.random.split(key)
         _, actor = networks.split(make_actor(key_actor))
-        _, critic = networks.split(make_critic(key_critic))
+        critics = [networks.split(make_critic(k))[1] for k in jax.random.split(key_critic, nc)]
+        critic = jax.tree.map(lambda *xs: jnp.stack(xs), *critics)  # leading axis: critics
         return SMFMARLState(
             actor, critic, actor, critic, actor_tx.init(actor), critic_tx.init(critic)
         )
@@ -210,21 +220,50 @@ def make_smfmarl(config: SMFMARLConfig, obs_dim: int, state_dim: int, team_size:
         return v, jnp.concatenate([valid, grand_weight], axis=-1)
 
     def update(state: SMFMARLState, batch: TeamBatch, key: chex.PRNGKey):
-        key_now, key_next = jax.random.split(key)
+        key_now, key_next, key_smooth = jax.random.split(key, 3)
         u, masks = coalitions(key_now, batch.alive)
         alive_f = batch.alive.astype(jnp.float32)
 
         # TARGET
-        critic_t = networks.merge(critic_def, state.critic_target)
-        a_next = critic_t.items(batch.next_obs, policy(state.actor_target, batch.next_obs, None))
-        if config.critic_loss == "sum_td" and k > 0:
+        a_next_raw = policy(state.actor_target, batch.next_obs, None)
+        if config.target_noise > 0:
+            clip = 2.5 * config.target_noise
+            noise = config.target_noise * jax.random.normal(key_smooth, a_next_raw.shape)
+            a_next_raw = jnp.clip(a_next_raw + jnp.clip(noise, -clip, clip), -1.0, 1.0)
+        bootstrap = config.gamma * (1.0 - batch.terminated)
+
+        def targets(params) -> chex.Array:
+            """y f32[B, P] of one target critic; the last column is the team target."""
+            critic_t = networks.merge(critic_def, params)
+            a_next = critic_t.items(batch.next_obs, a_next_raw)
+            if config.critic_loss == "sum_td" and k > 0:
+                z_next = critic_t.encode(batch.next_state)
+                _, masks_next = coalitions(key_next, batch.next_alive)
+                credit = credits(critic_t, z_next, masks_next, a_next, batch.next_alive)
+                v_next = jnp.sum(credit, -1)
+            else:
+                mean_next, count_next = team_mean(a_next, batch.next_alive)
+                v_next = critic_t(batch.next_state, mean_next, count_next / n)
+            y = batch.reward + bootstrap * v_next
+            if config.critic_loss != "coalition_return" or k == 0:
+                return y[:, None]
+            # each coalition's own return: its members' rewards, then the value of the same
+            # members (those still alive) under the target actor
+            weights = masks.astype(jnp.float32)  # [B, K, N, N]
+            r_coalition = jnp.einsum("bkij,bj->bki", weights, batch.agent_reward)
+            members_next = weights * batch.next_alive[:, None, None, :]
+            count_next = jnp.sum(members_next, -1)
+            mean_next = (
+                jnp.einsum("bkij,bjd->bkid", members_next, a_next)
+                / jnp.maximum(count_next, 1.0)[..., None]
+            )
             z_next = critic_t.encode(batch.next_state)
-            _, masks_next = coalitions(key_next, batch.next_alive)
-            v_next = jnp.sum(credits(critic_t, z_next, masks_next, a_next, batch.next_alive), -1)
-        else:
-            mean_next, count_next = team_mean(a_next, batch.next_alive)
-            v_next = critic_t(batch.next_state, mean_next, count_next / n)
-        y = jax.lax.stop_gradient(batch.reward + config.gamma * (1.0 - batch.terminated) * v_next)
+            v_coalition = critic_t.head(z_next[:, None, None, :], mean_next, count_next / n)
+            y_coalition = r_coalition + bootstrap[:, None, None] * v_coalition
+            return jnp.concatenate([y_coalition.reshape(y.shape[0], -1), y[:, None]], axis=-1)
+
+        y_all = jax.lax.stop_gradient(jnp.min(jax.vmap(targets)(state.critic_target), axis=0))
+        y = y_all[:, -1]
 
         # CRITIC
         def critic_loss(params):
@@ -238,17 +277,21 @@ def make_smfmarl(config: SMFMARLConfig, obs_dim: int, state_dim: int, team_size:
                 v_all = critic.head(z, mean_all, count_all / n)
             else:
                 v, valid = coalition_values(critic, z, masks, items, batch.alive)
-                per_transition = jnp.sum(valid * (v - y[:, None]) ** 2, -1) / jnp.sum(valid, -1)
+                per_transition = jnp.sum(valid * (v - y_all) ** 2, -1) / jnp.sum(valid, -1)
                 v_all = v[:, -1]
             loss = jnp.mean(batch.weights * per_transition)
             return loss, (z, v_all)
 
-        (loss_c, (z, v_all)), grads = jax.value_and_grad(critic_loss, has_aux=True)(state.critic)
+        def critics_loss(params):
+            losses, aux = jax.vmap(critic_loss)(params)
+            return jnp.sum(losses), jax.tree.map(lambda x: x[0], aux)
+
+        (loss_c, (z, v_all)), grads = jax.value_and_grad(critics_loss, has_aux=True)(state.critic)
         c_updates, critic_opt = critic_tx.update(grads, state.critic_opt, state.critic)
         critic_params = optax.apply_updates(state.critic, c_updates)
 
         # ACTOR (against the critic before this step's update, as in DDPG)
-        critic = networks.merge(critic_def, state.critic)
+        critic = networks.merge(critic_def, jax.tree.map(lambda x: x[0], state.critic))
         z = jax.lax.stop_gradient(z)
 
         def actor_loss(params):
@@ -278,7 +321,7 @@ def make_smfmarl(config: SMFMARLConfig, obs_dim: int, state_dim: int, team_size:
             critic_opt=critic_opt,
         )
         metrics = {
-            "critic_loss": loss_c,
+            "critic_loss": loss_c / nc,
             "actor_loss": loss_a,
             "q_mean": objective,
             "target_mean": jnp.mean(y),

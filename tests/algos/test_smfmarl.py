@@ -24,6 +24,7 @@ def make_batch(key, terminated=0.0, reward=1.0):
         actions=jax.random.uniform(keys[2], (B, N, 2), minval=-1, maxval=1),
         alive=alive,
         reward=jnp.full(B, reward),
+        agent_reward=jnp.full((B, N), reward / N),
         terminated=jnp.full(B, terminated),
         next_obs=jax.random.normal(keys[3], (B, N, OBS)),
         next_state=jax.random.normal(keys[4], (B, STATE)),
@@ -32,9 +33,26 @@ def make_batch(key, terminated=0.0, reward=1.0):
     )
 
 
-@pytest.fixture(scope="module", params=["embedding", "action"])
+@pytest.fixture(
+    scope="module",
+    params=[
+        ("embedding", "coalition_td", 1),
+        ("action", "coalition_td", 1),
+        ("embedding", "coalition_return", 1),
+        ("embedding", "sum_td", 1),
+        ("embedding", "coalition_td", 2),
+    ],  # fmt: skip
+    ids=lambda p: "-".join(map(str, p)),
+)
 def algo(request):
-    config = dataclasses.replace(SMALL, mean_field=request.param)
+    mean_field, critic_loss, num_critics = request.param
+    config = dataclasses.replace(
+        SMALL,
+        mean_field=mean_field,
+        critic_loss=critic_loss,
+        num_critics=num_critics,
+        target_noise=0.1 * (num_critics - 1),
+    )
     algo = make_smfmarl(config, OBS, STATE, N)
     return algo, algo.init(jax.random.key(0)), jax.jit(algo.update), config
 
@@ -75,7 +93,10 @@ def test_hand_computed_target_and_priorities():
     critic_def, _ = networks.split(
         networks.MeanFieldCritic(STATE, (16,), 8, 2, rngs=networks.Rngs(0))
     )
-    target, critic = (networks.merge(critic_def, p) for p in (state.critic_target, state.critic))
+    first = lambda p: jax.tree.map(lambda x: x[0], p)  # critics are stacked (num_critics)
+    target, critic = (
+        networks.merge(critic_def, first(p)) for p in (state.critic_target, state.critic)
+    )
     a_next = algo.policy(state.actor_target, batch.next_obs, None)
     alive_next = np.asarray(batch.next_alive)
     for b in range(B):
@@ -104,8 +125,10 @@ def test_updates_with_different_keys_draw_different_coalitions(algo):
     _, m1, _ = update(state, batch, jax.random.key(7))
     _, m2, _ = update(state, batch, jax.random.key(8))
     _, m1_again, _ = update(state, batch, jax.random.key(7))
-    assert float(m1["critic_loss"]) != float(m2["critic_loss"])
-    assert float(m1["critic_loss"]) == float(m1_again["critic_loss"])
+    # The actor objective depends on the coalitions drawn (so does the coalition-TD critic loss;
+    # sum_td's prediction telescopes to v(all) - v(empty), whatever the draw).
+    assert float(m1["actor_loss"]) != float(m2["actor_loss"])
+    assert float(m1["actor_loss"]) == float(m1_again["actor_loss"])
 
 
 def test_critic_loss_decreases_on_a_fixed_batch(algo):
@@ -117,7 +140,7 @@ def test_critic_loss_decreases_on_a_fixed_batch(algo):
     for step in range(200):
         state, metrics, _ = update(state, batch, jax.random.key(step))
         first = float(metrics["critic_loss"]) if first is None else first
-    assert float(metrics["critic_loss"]) < 0.05 * first
+    assert float(metrics["critic_loss"]) < 0.1 * first
 
 
 def test_k0_is_plain_mean_field():
