@@ -1,7 +1,8 @@
 """End-to-end training throughput: collection + learning as one compiled chunk.
 
-For each variant, one chunk is compiled and run once, then timed over `--repeats` chunks
-(`--chunk-env-steps` env steps each, learning on from the start). "collect only" runs the same
+Every variant's chunk is compiled and run once first; then all are timed in `--repeats`
+interleaved rounds (`--chunk-env-steps` env steps a chunk, learning on from the start), best
+round each. "collect only" runs the same
 chunk with no updates, so the learning share is the difference. Variants: the default config,
 and K (coalition samples) in `--ks`. Figures are env-steps/s of the whole program.
 
@@ -31,28 +32,15 @@ class Args:
     out: str | None = None  # optional JSON file for the figures
 
 
-def time_chunk(config: TrainConfig, repeats: int) -> dict:
+def prepare(config: TrainConfig):
+    """Compiles a chunk and runs it once; returns (config, chunk, state, first-run seconds)."""
     trainer = make_train(config)
     chunk = jax.jit(trainer.chunk)
     state = trainer.init(jax.random.key(0))
     t0 = time.perf_counter()
     state, metrics = chunk(state)
     jax.block_until_ready(metrics)
-    first = time.perf_counter() - t0
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        state, metrics = chunk(state)
-        jax.block_until_ready(metrics)
-        times.append(time.perf_counter() - t0)
-    best = min(times)
-    return {
-        "env_steps_per_s": config.steps_per_chunk / best,
-        "updates_per_s": config.iterations_per_chunk * config.updates_per_rollout / best,
-        "chunk_s": best,
-        "first_chunk_s (compile + run)": first,
-        "replay_mib": buffer_bytes(state.buffer) / 2**20,
-    }
+    return [config, chunk, state, time.perf_counter() - t0]
 
 
 def main(args: Args) -> dict:
@@ -63,24 +51,44 @@ def main(args: Args) -> dict:
         f"{base.updates_per_rollout} updates of {base.batch_size} per rollout, "
         f"K={base.smfmarl.num_coalitions}, chunk {base.steps_per_chunk} env steps"
     )
-    results = {}
-    collect = time_chunk(dataclasses.replace(base, updates_per_rollout=0), args.repeats)
-    results["collect only"] = collect
-    print(f"collect only         {collect['env_steps_per_s']:9.0f} env-steps/s")
+    variants = {"collect only": dataclasses.replace(base, updates_per_rollout=0)}
     for k in args.ks:
-        config = dataclasses.replace(
+        variants[f"K={k}"] = dataclasses.replace(
             base, smfmarl=dataclasses.replace(base.smfmarl, num_coalitions=k)
         )
-        r = time_chunk(config, args.repeats)
-        collect_s = config.steps_per_chunk / collect["env_steps_per_s"]
-        r["collect_share"] = collect_s / r["chunk_s"]
-        r["minutes_for_4M"] = 4e6 / r["env_steps_per_s"] / 60
-        results[f"K={k}"] = r
+    # Compile everything first, then time in interleaved rounds (best round each), so that a
+    # drifting shared CPU affects every variant alike.
+    prepared = {name: prepare(config) for name, config in variants.items()}
+    best = {name: float("inf") for name in variants}
+    for _ in range(args.repeats):
+        for name, entry in prepared.items():
+            config, chunk, state, _ = entry
+            t0 = time.perf_counter()
+            state, metrics = chunk(state)
+            jax.block_until_ready(metrics)
+            best[name] = min(best[name], time.perf_counter() - t0)
+            entry[2] = state
+    results = {}
+    collect_s = best["collect only"]
+    for name, (config, _, state, first) in prepared.items():
+        r = {
+            "env_steps_per_s": config.steps_per_chunk / best[name],
+            "updates_per_s": config.iterations_per_chunk * config.updates_per_rollout / best[name],
+            "chunk_s": best[name],
+            "first_chunk_s (compile + run)": first,
+            "replay_mib": buffer_bytes(state.buffer) / 2**20,
+            "collect_share": collect_s / best[name],
+            "minutes_for_4M": 4e6 / (config.steps_per_chunk / best[name]) / 60,
+        }
+        if config.updates_per_rollout:
+            updates = config.iterations_per_chunk * config.updates_per_rollout
+            r["ms_per_update"] = 1000 * (best[name] - collect_s) / updates
+        results[name] = r
         print(
-            f"collect + learn K={k:<3d} {r['env_steps_per_s']:9.0f} env-steps/s, "
-            f"{r['updates_per_s']:5.1f} updates/s, collection {100 * r['collect_share']:.0f}% "
-            f"of the time, 4M env steps in {r['minutes_for_4M']:.1f} min "
-            f"(replay {r['replay_mib']:.0f} MiB)"
+            f"{name:13s} {r['env_steps_per_s']:7.0f} env-steps/s, {r['updates_per_s']:5.1f} "
+            f"updates/s ({r.get('ms_per_update', 0):.0f} ms each), collection "
+            f"{100 * r['collect_share']:.0f}% of the time, 4M env steps in "
+            f"{r['minutes_for_4M']:.1f} min, replay {r['replay_mib']:.0f} MiB"
         )
     if args.out:
         with open(args.out, "w") as f:

@@ -6,10 +6,13 @@ computed from the buffer's actions, regresses onto one team target
     y = R + γ (1 − terminated) v_φ̄(s′, ā′, N′_alive / N),
 ā′ the mean target-actor action of the alive agents. "sum_td" (the SQDDPG form) regresses the
 sum of the agents' Shapley credits (eq. 14) onto R + γ (1 − terminated) Σ_i Q̄^sh_i(s′, a′).
+"coalition_return" (an experiment) regresses each coalition onto its own members' rewards plus
+the target value of the same members at s′.
 
 Actor: maximise the mean over alive i and samples k of v_φ(s, (S_{k,i} + μ_θ(o_i)) / (n_{k,i} + 1),
 (n_{k,i} + 1) / N), S_{k,i} the sum of the teammates' current-policy actions over C_{k,i}, held
-fixed; plus a small L2 on the pre-tanh outputs.
+fixed; plus a small L2 on the pre-tanh outputs. With the default `mean_field="embedding"` every
+action a_j above stands for the critic's learned feature φ(o_j, a_j).
 
 K = 0 is plain mean-field actor-critic: the one coalition of agent i is every other alive agent.
 """
@@ -37,7 +40,7 @@ class SMFMARLConfig:
 
     Attributes:
         num_coalitions: K, coalition samples per transition and update (0: plain mean field).
-        critic_loss: "coalition_td" (default) or "sum_td" (SQDDPG form).
+        critic_loss: "coalition_td" (default), "sum_td" (SQDDPG form) or "coalition_return".
         gamma: discount. tau: Polyak rate of the target networks.
         actor_lr, critic_lr: Adam learning rates. grad_clip: global-norm clip of each update.
         actor_hidden: widths of the actor's hidden layers.
