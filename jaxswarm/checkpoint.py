@@ -58,35 +58,28 @@ class Checkpointer:
             ),
         )
 
+    def _restore(self, item: str, like: Any, step: int | None, missing: str) -> tuple[int, Any]:
+        step = self.latest_step() if step is None else step
+        if step is None:
+            raise FileNotFoundError(missing)
+        args = ocp.args.Composite(**{item: ocp.args.StandardRestore(_abstract(like))})
+        try:
+            out = self.manager.restore(step, args=args)
+        except (ValueError, KeyError, TypeError) as err:
+            raise ValueError(f"checkpoint {step} does not match this config: {err}") from None
+        return step, _from_saveable(out[item], like)
+
     def restore(self, like_state: Any, step: int | None = None) -> tuple[int, Any]:
         """(step, state) of checkpoint `step` (default: the latest), shaped like `like_state`.
 
         Raises FileNotFoundError when there is none and ValueError when its arrays do not match
         `like_state` (a different config).
         """
-        step = self.latest_step() if step is None else step
-        if step is None:
-            raise FileNotFoundError("no checkpoint to resume from")
-        try:
-            out = self.manager.restore(
-                step, args=ocp.args.Composite(state=ocp.args.StandardRestore(_abstract(like_state)))
-            )
-        except (ValueError, KeyError, TypeError) as err:
-            raise ValueError(f"checkpoint {step} does not match this config: {err}") from None
-        return step, _from_saveable(out["state"], like_state)
+        return self._restore("state", like_state, step, "no checkpoint to resume from")
 
     def restore_policy(self, like_policy: Any, step: int | None = None) -> Any:
-        step = self.latest_step() if step is None else step
-        if step is None:
-            raise FileNotFoundError("no checkpoint in this run directory")
-        try:
-            out = self.manager.restore(
-                step,
-                args=ocp.args.Composite(policy=ocp.args.StandardRestore(_abstract(like_policy))),
-            )
-        except (ValueError, KeyError, TypeError) as err:
-            raise ValueError(f"checkpoint {step} does not match this config: {err}") from None
-        return _from_saveable(out["policy"], like_policy)
+        """The policy parameters of checkpoint `step` (default: the latest); errors as `restore`."""
+        return self._restore("policy", like_policy, step, "no checkpoint in this run directory")[1]
 
     def wait(self) -> None:
         self.manager.wait_until_finished()

@@ -35,6 +35,7 @@ import numpy as np
 from flax import struct
 
 from jaxswarm.algos import ALGORITHMS, Algorithm, SMFMARLConfig, TeamBatch
+from jaxswarm.algos.base import check_config
 from jaxswarm.env import GLOBAL_DIM, EnvParams, EnvState, PursuitEvasion, VecEnv
 from jaxswarm.policies import REFERENCE_POLICIES
 from jaxswarm.replay import Replay, make_replay
@@ -148,9 +149,7 @@ class TrainConfig:
             (self.n_obs >= 1 and self.n_obs_allies >= 0, "n_obs must be >= 1, n_obs_allies >= 0"),
             (self.num_seeds >= 1, "num_seeds must be >= 1"),
         ]
-        for ok, message in checks:
-            if not ok:
-                raise ValueError(f"train: {message}")
+        check_config("train", checks)
 
     @property
     def steps_per_iteration(self) -> int:

@@ -13,6 +13,14 @@ from typing import Any, NamedTuple
 import chex
 
 
+def check_config(name: str, checks: list[tuple[bool, str]]) -> None:
+    """Raises ValueError "<name>: <message>" for the first failed (ok, message) check; the
+    `__post_init__` validation of every config dataclass."""
+    for ok, message in checks:
+        if not ok:
+            raise ValueError(f"{name}: {message}")
+
+
 class TeamBatch(NamedTuple):
     """Team transitions, each in its own camp's frame (B transitions of one camp of N agents).
 

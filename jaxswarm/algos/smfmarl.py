@@ -29,7 +29,7 @@ import optax
 from flax import struct
 
 from jaxswarm import networks, shapley
-from jaxswarm.algos.base import Algorithm, TeamBatch
+from jaxswarm.algos.base import Algorithm, TeamBatch, check_config
 
 ACTION_DIM = 2
 
@@ -100,9 +100,7 @@ class SMFMARLConfig:
             (self.target_noise >= 0, "target_noise must be >= 0"),
             (self.action_l2 >= 0, "action_l2 must be >= 0"),
         ]
-        for ok, message in checks:
-            if not ok:
-                raise ValueError(f"smfmarl: {message}")
+        check_config("smfmarl", checks)
 
 
 @struct.dataclass
@@ -164,16 +162,13 @@ def make_smfmarl(config: SMFMARLConfig, obs_dim: int, state_dim: int, team_size:
         optax.clip_by_global_norm(config.grad_clip), optax.adam(config.critic_lr)
     )
 
-    def coalitions(key: chex.PRNGKey, alive: chex.Array) -> tuple[chex.Array, chex.Array]:
-        """Fresh orders per transition: (ranks f32[B, K, N], masks bool[B, K, N, N]); with
-        K = 0 the single coalition of each agent is every other alive agent."""
+    def coalitions(key: chex.PRNGKey, alive: chex.Array) -> chex.Array:
+        """Fresh coalitions per transition, masks bool[B, K, N, N]; with K = 0 the single
+        coalition of each agent is every other alive agent."""
         if k == 0:
-            return jnp.zeros(alive.shape[:1] + (0,) + alive.shape[1:]), jax.vmap(
-                shapley.grand_coalition_masks
-            )(alive)
+            return jax.vmap(shapley.grand_coalition_masks)(alive)
         keys = jax.random.split(key, alive.shape[0])
-        u = jax.vmap(shapley.coalition_ranks, in_axes=(0, 0, None))(keys, alive, k)
-        return u, jax.vmap(shapley.masks_from_ranks)(u, alive)
+        return jax.vmap(shapley.coalition_masks, in_axes=(0, 0, None))(keys, alive, k)
 
     def init(key: chex.PRNGKey) -> SMFMARLState:
         key_actor, key_critic = jax.random.split(key)
@@ -224,7 +219,7 @@ def make_smfmarl(config: SMFMARLConfig, obs_dim: int, state_dim: int, team_size:
 
     def update(state: SMFMARLState, batch: TeamBatch, key: chex.PRNGKey):
         key_now, key_next, key_smooth = jax.random.split(key, 3)
-        u, masks = coalitions(key_now, batch.alive)
+        masks = coalitions(key_now, batch.alive)
         alive_f = batch.alive.astype(jnp.float32)
 
         # TARGET
@@ -239,14 +234,14 @@ def make_smfmarl(config: SMFMARLConfig, obs_dim: int, state_dim: int, team_size:
             """y f32[B, P] of one target critic; the last column is the team target."""
             critic_t = networks.merge(critic_def, params)
             a_next = critic_t.items(batch.next_obs, a_next_raw)
+            z_next = critic_t.encode(batch.next_state)  # once, for every value below
             if config.critic_loss == "sum_td" and k > 0:
-                z_next = critic_t.encode(batch.next_state)
-                _, masks_next = coalitions(key_next, batch.next_alive)
+                masks_next = coalitions(key_next, batch.next_alive)
                 credit = credits(critic_t, z_next, masks_next, a_next, batch.next_alive)
                 v_next = jnp.sum(credit, -1)
             else:
                 mean_next, count_next = team_mean(a_next, batch.next_alive)
-                v_next = critic_t(batch.next_state, mean_next, count_next / n)
+                v_next = critic_t.head(z_next, mean_next, count_next / n)
             y = batch.reward + bootstrap * v_next
             if config.critic_loss != "coalition_return" or k == 0:
                 return y[:, None]
@@ -260,7 +255,6 @@ def make_smfmarl(config: SMFMARLConfig, obs_dim: int, state_dim: int, team_size:
                 jnp.einsum("bkij,bjd->bkid", members_next, a_next)
                 / jnp.maximum(count_next, 1.0)[..., None]
             )
-            z_next = critic_t.encode(batch.next_state)
             v_coalition = critic_t.head(z_next[:, None, None, :], mean_next, count_next / n)
             y_coalition = r_coalition + bootstrap[:, None, None] * v_coalition
             return jnp.concatenate([y_coalition.reshape(y.shape[0], -1), y[:, None]], axis=-1)
