@@ -14,7 +14,9 @@ import jax
 import jax.numpy as jnp
 from flax import nnx
 
-__all__ = ["MLP", "Actor", "MeanFieldCritic", "Rngs", "split", "merge"]
+from jaxswarm.env.observation import OWN_DIM, SLOT_DIM
+
+__all__ = ["MLP", "Actor", "MeanFieldCritic", "Rngs", "body_frame", "split", "merge"]
 
 Rngs = nnx.Rngs
 
@@ -34,18 +36,56 @@ class MLP(nnx.Module):
         return self.layers[-1](x)
 
 
+def body_frame(obs: chex.Array) -> chex.Array:
+    """Egocentric features of observations f32[..., obs_dim] -> f32[..., obs_dim + 4·slots + 2].
+
+    The observation gives every slot's offset (Δx, Δy) in the team frame; which way to turn
+    towards a target is the sign of a product of those and the own heading (sin ψ, cos ψ),
+    which a ReLU network has to learn. This fixed, differentiable layer appends each slot's
+    offset in the UAV's own frame (forward, left) and its bearing as a unit vector (0 for
+    empty slots), and the direction to the arena centre in the own frame. The observation
+    itself is kept unchanged in front.
+    """
+    sin, cos = obs[..., 2:3], obs[..., 3:4]
+    slots = (obs.shape[-1] - OWN_DIM) // SLOT_DIM
+    slot = obs[..., OWN_DIM : OWN_DIM + slots * SLOT_DIM]
+    slot = slot.reshape(obs.shape[:-1] + (slots, SLOT_DIM))
+    dx, dy, present = slot[..., 0], slot[..., 1], slot[..., 6]
+    fwd, left = dx * cos + dy * sin, dy * cos - dx * sin
+    norm = jnp.sqrt(fwd**2 + left**2)
+    unit = lambda v: jnp.where(norm > 1e-6, v / jnp.maximum(norm, 1e-6), 0.0) * present
+    home_x, home_y = -obs[..., 4:5], -obs[..., 5:6]
+    home = jnp.concatenate([home_x * cos + home_y * sin, home_y * cos - home_x * sin], axis=-1)
+    ego = jnp.stack([fwd * present, left * present, unit(fwd), unit(left)], axis=-1)
+    return jnp.concatenate([obs, ego.reshape(obs.shape[:-1] + (4 * slots,)), home], axis=-1)
+
+
+def body_frame_dim(obs_dim: int) -> int:
+    return obs_dim + 4 * ((obs_dim - OWN_DIM) // SLOT_DIM) + 2
+
+
 class Actor(nnx.Module):
     """μ_θ(o_i): f32[..., obs_dim] -> pre-tanh f32[..., action_dim]; the action is tanh of it.
 
     One network for every agent of a camp (and for both camps in self-play).
     """
 
-    def __init__(self, obs_dim: int, hidden: Sequence[int], action_dim: int, *, rngs: nnx.Rngs):
+    def __init__(
+        self,
+        obs_dim: int,
+        hidden: Sequence[int],
+        action_dim: int,
+        *,
+        rngs: nnx.Rngs,
+        egocentric: bool = False,
+    ):
         # A small last layer starts the policy near a = 0 (straight and level at mid speed).
-        self.mlp = MLP([obs_dim, *hidden, action_dim], rngs=rngs, final_scale=0.1)
+        self.egocentric = egocentric
+        width = body_frame_dim(obs_dim) if egocentric else obs_dim
+        self.mlp = MLP([width, *hidden, action_dim], rngs=rngs, final_scale=0.1)
 
     def __call__(self, obs: chex.Array) -> chex.Array:
-        return self.mlp(obs)
+        return self.mlp(body_frame(obs) if self.egocentric else obs)
 
 
 class MeanFieldCritic(nnx.Module):
@@ -71,12 +111,14 @@ class MeanFieldCritic(nnx.Module):
         obs_dim: int = 0,
         embed_dim: int = 0,
         embed_hidden: int = 64,
+        egocentric: bool = False,
     ):
         # embed_dim 0: a coalition's mean field is the mean of its actions (eq. 13). Otherwise
-        # it is the mean of learned embeddings φ(o_j, a_j) f32[embed_dim] of its members.
-        self.embed = (
-            MLP([obs_dim + action_dim, embed_hidden, embed_dim], rngs=rngs) if embed_dim else None
-        )
+        # it is the mean of learned embeddings φ(o_j, a_j) f32[embed_dim] of its members
+        # (of body_frame(o_j) with `egocentric`).
+        self.egocentric = egocentric
+        width = (body_frame_dim(obs_dim) if egocentric else obs_dim) + action_dim
+        self.embed = MLP([width, embed_hidden, embed_dim], rngs=rngs) if embed_dim else None
         item_dim = embed_dim or action_dim
         self.encoder = MLP([state_dim, *hidden], rngs=rngs)
         self.head_h = nnx.Linear(hidden[-1], head_width, rngs=rngs)
@@ -87,6 +129,7 @@ class MeanFieldCritic(nnx.Module):
         """What a coalition averages: actions f32[..., d], or φ(o, a) with an embedding."""
         if self.embed is None:
             return actions
+        obs = body_frame(obs) if self.egocentric else obs
         return jnp.tanh(self.embed(jnp.concatenate([obs, actions], axis=-1)))
 
     def encode(self, state: chex.Array) -> chex.Array:

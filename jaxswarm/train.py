@@ -34,7 +34,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from jaxswarm.algos import ALGORITHMS, Algorithm, SMFMARLConfig, TeamBatch
+from jaxswarm.algos import ALGORITHMS, Algorithm, MFACConfig, SMFMARLConfig, TeamBatch
 from jaxswarm.algos.base import check_config
 from jaxswarm.env import GLOBAL_DIM, EnvParams, EnvState, PursuitEvasion, VecEnv
 from jaxswarm.policies import REFERENCE_POLICIES
@@ -72,9 +72,12 @@ class TrainConfig:
         final_eval_episodes: episodes per match of the evaluation at the end of the run.
         team_size, max_steps, n_obs, n_obs_allies: the env (team_size UAVs a side, episodes
             of max_steps decision steps; every other constant at EnvParams' defaults).
+        advantage_weight, advantage_range, draw_reward: training-reward options, set on the
+            env (defaults: the paper's rewards; see EnvParams and docs/design.md). Win / loss /
+            draw, and so every evaluation, does not depend on them.
         seed, num_seeds: seeds `seed .. seed + num_seeds - 1`, run vmapped.
         out: run directory. resume: continue the run in `out` from its last checkpoint.
-        smfmarl: SMFMARL hyper-parameters.
+        smfmarl, mfac: each algorithm's hyper-parameters (only `algo`'s are used).
     """
 
     algo: str = "smfmarl"
@@ -103,11 +106,15 @@ class TrainConfig:
     max_steps: int = 100
     n_obs: int = 5
     n_obs_allies: int = 4
+    advantage_weight: float = 1.0
+    advantage_range: float = 0.0
+    draw_reward: float = 0.0
     seed: int = 0
     num_seeds: int = 1
     out: str = "runs/train"
     resume: bool = False
     smfmarl: SMFMARLConfig = dataclasses.field(default_factory=SMFMARLConfig)
+    mfac: MFACConfig = dataclasses.field(default_factory=MFACConfig)
 
     def __post_init__(self):
         checks = [
@@ -147,6 +154,7 @@ class TrainConfig:
             (self.team_size >= 1, "team_size must be >= 1"),
             (self.max_steps >= 1, "max_steps must be >= 1"),
             (self.n_obs >= 1 and self.n_obs_allies >= 0, "n_obs must be >= 1, n_obs_allies >= 0"),
+            (self.advantage_range >= 0, "advantage_range must be >= 0 (0: the paper's form)"),
             (self.num_seeds >= 1, "num_seeds must be >= 1"),
         ]
         check_config("train", checks)
@@ -243,7 +251,12 @@ def make_train(config: TrainConfig) -> Trainer:
     """Builds the pure functions of a run; shapes come from `config` (static)."""
     n = config.team_size
     env = PursuitEvasion(n, n, config.n_obs, config.n_obs_allies)
-    params = env.default_params.replace(max_steps=config.max_steps)
+    params = env.default_params.replace(
+        max_steps=config.max_steps,
+        advantage_weight=config.advantage_weight,
+        advantage_range=config.advantage_range,
+        draw_reward=config.draw_reward,
+    )
     venv = VecEnv(env, config.num_envs)
     _, build = ALGORITHMS[config.algo]
     algo = build(config.algo_config, env.obs_dim, env.n_agents * GLOBAL_DIM, n)

@@ -97,6 +97,8 @@ def test_config_round_trip_and_validation():
         TrainConfig(num_envs=3)
     with pytest.raises(ValueError, match="algo"):
         TrainConfig(algo="dqn")
+    with pytest.raises(ValueError, match="advantage_range"):
+        TrainConfig(advantage_range=-1.0)
     with pytest.raises(ValueError, match="unknown config fields"):
         config_from_dict({"learning_rate": 1.0})
 
@@ -112,3 +114,26 @@ def test_opponent_pool_keeps_the_initial_policy_and_cycles_the_rest():
     np.testing.assert_array_equal(leaf(state.opponent)[0], leaf(initial))
     assert not np.allclose(leaf(state.opponent)[1], leaf(initial))
     assert int(trainer.latest_slot(state.swaps)) == 1
+
+
+def test_mfac_trains_on_the_same_trainer_with_the_training_reward_options():
+    """Another algorithm plugs in by name; advantage_weight / draw_reward reach the env."""
+    from jaxswarm.algos import MFACConfig
+
+    config = dataclasses.replace(
+        TINY,
+        algo="mfac",
+        total_env_steps=96,
+        advantage_weight=0.0,
+        draw_reward=-3.0,
+        mfac=MFACConfig(actor_hidden=(8,), critic_hidden=(8,)),
+    )
+    trainer = make_train(config)
+    assert float(trainer.params.advantage_weight) == 0.0
+    assert float(trainer.params.draw_reward) == -3.0
+    state = trainer.init(jax.random.key(3))
+    after, metrics = jax.jit(trainer.chunk)(state)
+    assert int(metrics["updates"]) > 0 and np.isfinite(float(metrics["critic_loss"]))
+    leaf = lambda s: np.asarray(s.algo.actor["mlp"]["layers"][0]["kernel"].value)
+    assert not np.allclose(leaf(state), leaf(after))
+    assert config_from_dict(config_to_dict(config)) == config

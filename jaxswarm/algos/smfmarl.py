@@ -56,6 +56,8 @@ class SMFMARLConfig:
             TD3); the actor follows the first critic.
         target_noise: std of the clipped (at 2.5 std) Gaussian noise on the target actor's
             actions (TD3's target policy smoothing); 0 disables.
+        egocentric: the actor and the critic's embedding read `networks.body_frame(o)`: the
+            observation plus each slot's offset and bearing in the UAV's own frame.
     """
 
     num_coalitions: int = 5
@@ -73,6 +75,7 @@ class SMFMARLConfig:
     num_critics: int = 1
     target_noise: float = 0.0
     action_l2: float = 1e-3
+    egocentric: bool = False
 
     def __post_init__(self):
         checks = [
@@ -142,7 +145,13 @@ def make_smfmarl(config: SMFMARLConfig, obs_dim: int, state_dim: int, team_size:
     embed_dim = config.embed_dim if config.mean_field == "embedding" else 0
 
     def make_actor(key: chex.PRNGKey) -> networks.Actor:
-        return networks.Actor(obs_dim, config.actor_hidden, ACTION_DIM, rngs=networks.Rngs(key))
+        return networks.Actor(
+            obs_dim,
+            config.actor_hidden,
+            ACTION_DIM,
+            rngs=networks.Rngs(key),
+            egocentric=config.egocentric,
+        )
 
     def make_critic(key: chex.PRNGKey) -> networks.MeanFieldCritic:
         return networks.MeanFieldCritic(
@@ -153,6 +162,7 @@ def make_smfmarl(config: SMFMARLConfig, obs_dim: int, state_dim: int, team_size:
             rngs=networks.Rngs(key),
             obs_dim=obs_dim,
             embed_dim=embed_dim,
+            egocentric=config.egocentric,
         )
 
     actor_def, _ = networks.split(make_actor(jax.random.key(0)))

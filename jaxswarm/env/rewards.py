@@ -41,6 +41,9 @@ def advantage_reward(
 
     (1/n_obs) Σ_i [Δr_ji / Σ_k Δr_jk] · [(φ_max - φ_ji)/(2π) + (φ_ij - φ_max)/(2π)]
     · (D_catch - Δr_ji) / D_catch, with φ_max = catch_angle; 0 when O_j is empty.
+    `params.advantage_range` > 0 (a training option; 0, the paper's form, by default) puts
+    that range in place of D_catch in the last factor, e.g. radar_range to keep it positive
+    for every observed enemy.
 
     Args:
         dist, aspect (φ_ji), back_aspect (φ_ij): f32[m, n_obs]; present: bool[m, n_obs].
@@ -52,15 +55,22 @@ def advantage_reward(
     total = jnp.sum(d, axis=-1, keepdims=True)
     weight = d / jnp.maximum(total, 1e-6)
     angle = (params.catch_angle - aspect + back_aspect - params.catch_angle) / (2 * jnp.pi)
-    closing = (params.catch_range - dist) / params.catch_range
+    scale = jnp.where(params.advantage_range > 0, params.advantage_range, params.catch_range)
+    closing = (scale - dist) / scale
     return jnp.sum(jnp.where(present, weight * angle * closing, 0.0), axis=-1) / n_obs
 
 
 def episode_reward(
     done: chex.Array, winner: chex.Array, team: int, params: EnvParams
 ) -> chex.Array:
-    """End-of-episode term for a camp (0 red, 1 blue): win_reward, lose_penalty, or 0 (draw,
-    not over). Scalar f32; the caller masks it to the agents alive at the start of the step."""
+    """End-of-episode term for a camp (0 red, 1 blue): win_reward, lose_penalty, draw_reward
+    (0 by default, as the paper) on a draw, or 0 while not over. Scalar f32; the caller masks
+    it to the agents alive at the start of the step."""
     won = done & (winner == team)
     lost = done & (winner == 1 - team)
-    return jnp.where(won, params.win_reward, jnp.where(lost, params.lose_penalty, 0.0))
+    drawn = done & (winner == -1)
+    return jnp.where(
+        won,
+        params.win_reward,
+        jnp.where(lost, params.lose_penalty, jnp.where(drawn, params.draw_reward, 0.0)),
+    )

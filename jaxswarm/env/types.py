@@ -67,7 +67,9 @@ class EnvParams:
     safe_reward: float = 0.05
     win_reward: float = 20.0
     lose_penalty: float = -20.0
+    draw_reward: float = 0.0
     advantage_weight: float = 1.0
+    advantage_range: float = 0.0
 
 
 # Rules a params struct must satisfy; checked eagerly (outside jit) by `validate_params`.
@@ -82,6 +84,7 @@ _NON_NEGATIVE = (
     "spawn_spacing",
     "spawn_jitter",
     "spawn_heading_jitter",
+    "advantage_range",
 )
 
 

@@ -55,6 +55,10 @@ def test_miss_beyond_catch_range_has_negative_advantage():
     # 0.5 · (100 - 150)/100 / 5 = -0.05 (the paper's factor goes negative beyond D_catch).
     np.testing.assert_allclose(reward[0], -0.05, atol=1e-5)
     assert int(jnp.sum(info["locks"])) == 0
+    # advantage_range (a training option) replaces D_catch in the last factor:
+    # 0.5 · (400 - 150)/400 / 5 = 0.0625
+    _, _, reward, _, _ = run(tail_chase(150.0), catch_threshold=ALWAYS, advantage_range=400.0)
+    np.testing.assert_allclose(reward[0], 0.0625, atol=1e-5)
 
 
 def test_miss_outside_the_cone():
@@ -105,6 +109,12 @@ def test_truncation_with_equal_camps_is_a_draw():
     far = make_state([[-800.0, 0.0], [800.0, 0.0]], [np.pi / 2, np.pi / 2], t=99)
     _, _, reward, done, info = run(far, catch_threshold=NEVER)
     assert bool(done) and bool(info["truncated"]) and int(info["winner"]) == -1
+    np.testing.assert_allclose(reward, [0.0, 0.0], atol=1e-6)
+    # draw_reward (a training option, 0 in the paper) goes to both camps on a draw only
+    _, _, reward, _, _ = run(far, catch_threshold=NEVER, draw_reward=-7.0)
+    np.testing.assert_allclose(reward, [-7.0, -7.0], atol=1e-6)
+    going = far.replace(t=jnp.asarray(50, jnp.int32))
+    _, _, reward, _, _ = run(going, catch_threshold=NEVER, draw_reward=-7.0)
     np.testing.assert_allclose(reward, [0.0, 0.0], atol=1e-6)
 
 

@@ -1,0 +1,180 @@
+"""MFAC: mean-field actor-critic (Yang et al. 2018), the continuous-action form (SPEC §2.5).
+
+Each agent i has its own value Q_φ(o_i, a_i, ā_{-i}), ā_{-i} the mean action of its alive
+teammates, learnt from its own reward (one network shared by every agent of both camps):
+
+    y_i = r_i + γ (1 − terminated) alive′_i Q_φ̄(o′_i, μ_θ̄(o′_i), ā′_{-i}),
+
+ā′_{-i} the mean target-actor action of the teammates alive after the step; a UAV removed in
+the step has no future. The deterministic actor maximises Q_φ(o_i, μ_θ(o_i), ā_{-i}) with the
+teammates' buffer actions in ā_{-i}, plus a small L2 on the pre-tanh outputs.
+
+Unlike SMFMARL it assigns credit by giving each agent only its own reward: no team critic, no
+coalitions. It is the "mean field" half of the method, and the baseline that shows whether a
+learning problem lies in the trainer or in the team credit signal.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import chex
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from jaxswarm import networks
+from jaxswarm.algos.base import Algorithm, TeamBatch, check_config
+
+ACTION_DIM = 2
+
+
+@dataclasses.dataclass(frozen=True)
+class MFACConfig:
+    """MFAC hyper-parameters (the shared defaults of SPEC §2.4).
+
+    Attributes:
+        gamma: discount. tau: Polyak rate of the target networks.
+        actor_lr, critic_lr: Adam learning rates. grad_clip: global-norm clip of each update.
+        actor_hidden, critic_hidden: widths of the hidden layers.
+        action_l2: weight of the L2 penalty on the actor's pre-tanh outputs.
+        egocentric: actor and critic read `networks.body_frame(o)` (see SMFMARLConfig).
+    """
+
+    gamma: float = 0.99
+    tau: float = 0.005
+    actor_lr: float = 1e-4
+    critic_lr: float = 5e-4
+    grad_clip: float = 10.0
+    actor_hidden: tuple[int, ...] = (256, 256)
+    critic_hidden: tuple[int, ...] = (256, 256)
+    action_l2: float = 1e-3
+    egocentric: bool = False
+
+    def __post_init__(self):
+        checks = [
+            (0.0 <= self.gamma < 1.0, "gamma must be in [0, 1)"),
+            (0.0 < self.tau <= 1.0, "tau must be in (0, 1]"),
+            (self.actor_lr > 0 and self.critic_lr > 0, "learning rates must be > 0"),
+            (self.grad_clip > 0, "grad_clip must be > 0"),
+            (min(self.actor_hidden, default=0) >= 1, "actor_hidden must be positive widths"),
+            (min(self.critic_hidden, default=0) >= 1, "critic_hidden must be positive widths"),
+            (self.action_l2 >= 0, "action_l2 must be >= 0"),
+        ]
+        check_config("mfac", checks)
+
+
+@struct.dataclass
+class MFACState:
+    actor: chex.ArrayTree
+    critic: chex.ArrayTree
+    actor_target: chex.ArrayTree
+    critic_target: chex.ArrayTree
+    actor_opt: chex.ArrayTree
+    critic_opt: chex.ArrayTree
+
+
+def others_mean(actions: chex.Array, alive: chex.Array) -> chex.Array:
+    """ā_{-i} f32[..., N, d]: the mean action of agent i's alive teammates (0 with none)."""
+    a = jnp.where(alive[..., None], actions, 0.0)
+    total = jnp.sum(a, axis=-2, keepdims=True) - a
+    count = jnp.sum(alive, axis=-1)[..., None] - alive.astype(actions.dtype)
+    return total / jnp.maximum(count, 1.0)[..., None]
+
+
+def make_mfac(config: MFACConfig, obs_dim: int, state_dim: int, team_size: int) -> Algorithm:
+    """MFAC for camps of `team_size` agents with observations f32[obs_dim] (the global state
+    is not used: every value is an agent's own)."""
+    del state_dim, team_size
+
+    def make_actor(key: chex.PRNGKey) -> networks.Actor:
+        return networks.Actor(
+            obs_dim,
+            config.actor_hidden,
+            ACTION_DIM,
+            rngs=networks.Rngs(key),
+            egocentric=config.egocentric,
+        )
+
+    features = networks.body_frame if config.egocentric else (lambda obs: obs)
+    width = networks.body_frame_dim(obs_dim) if config.egocentric else obs_dim
+
+    def make_critic(key: chex.PRNGKey) -> networks.MLP:
+        sizes = [width + 2 * ACTION_DIM, *config.critic_hidden, 1]
+        return networks.MLP(sizes, rngs=networks.Rngs(key))
+
+    actor_def, _ = networks.split(make_actor(jax.random.key(0)))
+    critic_def, _ = networks.split(make_critic(jax.random.key(0)))
+    tx = lambda lr: optax.chain(optax.clip_by_global_norm(config.grad_clip), optax.adam(lr))
+    actor_tx, critic_tx = tx(config.actor_lr), tx(config.critic_lr)
+
+    def q(params, obs, actions, mean_others):
+        x = jnp.concatenate([features(obs), actions, mean_others], axis=-1)
+        return networks.merge(critic_def, params)(x)[..., 0]
+
+    def init(key: chex.PRNGKey) -> MFACState:
+        key_actor, key_critic = jax.random.split(key)
+        actor = networks.split(make_actor(key_actor))[1]
+        critic = networks.split(make_critic(key_critic))[1]
+        return MFACState(actor, critic, actor, critic, actor_tx.init(actor), critic_tx.init(critic))
+
+    def policy(actor_params, obs: chex.Array, key: chex.PRNGKey) -> chex.Array:
+        del key
+        return jnp.tanh(networks.merge(actor_def, actor_params)(obs))
+
+    def act(actor_params, obs: chex.Array, key: chex.PRNGKey, sigma: chex.Array) -> chex.Array:
+        a = policy(actor_params, obs, key)
+        return jnp.clip(a + sigma * jax.random.normal(key, a.shape), -1.0, 1.0)
+
+    def update(state: MFACState, batch: TeamBatch, key: chex.PRNGKey):
+        del key
+        alive = batch.alive.astype(jnp.float32)  # [B, N]
+        weights = batch.weights[:, None] * alive
+
+        a_next = policy(state.actor_target, batch.next_obs, None)
+        mean_next = others_mean(a_next, batch.next_alive)
+        q_next = q(state.critic_target, batch.next_obs, a_next, mean_next)
+        keep = (1.0 - batch.terminated)[:, None] * batch.next_alive
+        y = jax.lax.stop_gradient(batch.agent_reward + config.gamma * keep * q_next)
+        mean_now = others_mean(batch.actions, batch.alive)
+
+        def critic_loss(params):
+            pred = q(params, batch.obs, batch.actions, mean_now)
+            loss = jnp.sum(weights * (pred - y) ** 2) / jnp.maximum(jnp.sum(alive), 1.0)
+            return loss, pred
+
+        (loss_c, pred), grads = jax.value_and_grad(critic_loss, has_aux=True)(state.critic)
+        updates, critic_opt = critic_tx.update(grads, state.critic_opt, state.critic)
+        critic = optax.apply_updates(state.critic, updates)
+
+        def actor_loss(params):
+            pre = networks.merge(actor_def, params)(batch.obs)
+            value = q(state.critic, batch.obs, jnp.tanh(pre), mean_now)
+            objective = jnp.sum(alive * value) / jnp.maximum(jnp.sum(alive), 1.0)
+            return -objective + config.action_l2 * jnp.mean(pre**2), objective
+
+        (loss_a, objective), grads = jax.value_and_grad(actor_loss, has_aux=True)(state.actor)
+        updates, actor_opt = actor_tx.update(grads, state.actor_opt, state.actor)
+        actor = optax.apply_updates(state.actor, updates)
+
+        polyak = lambda new, old: optax.incremental_update(new, old, config.tau)
+        new_state = MFACState(
+            actor=actor,
+            critic=critic,
+            actor_target=polyak(actor, state.actor_target),
+            critic_target=polyak(critic, state.critic_target),
+            actor_opt=actor_opt,
+            critic_opt=critic_opt,
+        )
+        metrics = {
+            "critic_loss": loss_c,
+            "actor_loss": loss_a,
+            "q_mean": objective,
+            "target_mean": jnp.sum(alive * y) / jnp.maximum(jnp.sum(alive), 1.0),
+        }
+        td = jnp.abs(pred - y) * alive
+        priorities = jnp.sum(td, -1) / jnp.maximum(jnp.sum(alive, -1), 1.0)
+        return new_state, metrics, priorities
+
+    return Algorithm(init, act, update, policy, lambda state: state.actor)
