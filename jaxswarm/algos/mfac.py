@@ -40,6 +40,8 @@ class MFACConfig:
         actor_hidden, critic_hidden: widths of the hidden layers.
         action_l2: weight of the L2 penalty on the actor's pre-tanh outputs.
         egocentric: actor and critic read `networks.body_frame(o)` (see SMFMARLConfig).
+        num_critics, target_noise: TD3-style clipped double-Q targets and target policy
+            smoothing, as in SMFMARLConfig (the actor follows the first critic).
     """
 
     gamma: float = 0.99
@@ -51,6 +53,8 @@ class MFACConfig:
     critic_hidden: tuple[int, ...] = (256, 256)
     action_l2: float = 1e-3
     egocentric: bool = False
+    num_critics: int = 1
+    target_noise: float = 0.0
 
     def __post_init__(self):
         checks = [
@@ -61,6 +65,8 @@ class MFACConfig:
             (min(self.actor_hidden, default=0) >= 1, "actor_hidden must be positive widths"),
             (min(self.critic_hidden, default=0) >= 1, "critic_hidden must be positive widths"),
             (self.action_l2 >= 0, "action_l2 must be >= 0"),
+            (self.num_critics in (1, 2), "num_critics must be 1 or 2"),
+            (self.target_noise >= 0, "target_noise must be >= 0"),
         ]
         check_config("mfac", checks)
 
@@ -87,6 +93,7 @@ def make_mfac(config: MFACConfig, obs_dim: int, state_dim: int, team_size: int) 
     """MFAC for camps of `team_size` agents with observations f32[obs_dim] (the global state
     is not used: every value is an agent's own)."""
     del state_dim, team_size
+    nc = config.num_critics
 
     def make_actor(key: chex.PRNGKey) -> networks.Actor:
         return networks.Actor(
@@ -116,7 +123,8 @@ def make_mfac(config: MFACConfig, obs_dim: int, state_dim: int, team_size: int) 
     def init(key: chex.PRNGKey) -> MFACState:
         key_actor, key_critic = jax.random.split(key)
         actor = networks.split(make_actor(key_actor))[1]
-        critic = networks.split(make_critic(key_critic))[1]
+        critics = [networks.split(make_critic(k))[1] for k in jax.random.split(key_critic, nc)]
+        critic = jax.tree.map(lambda *xs: jnp.stack(xs), *critics)  # leading axis: critics
         return MFACState(actor, critic, actor, critic, actor_tx.init(actor), critic_tx.init(critic))
 
     def policy(actor_params, obs: chex.Array, key: chex.PRNGKey) -> chex.Array:
@@ -128,21 +136,31 @@ def make_mfac(config: MFACConfig, obs_dim: int, state_dim: int, team_size: int) 
         return jnp.clip(a + sigma * jax.random.normal(key, a.shape), -1.0, 1.0)
 
     def update(state: MFACState, batch: TeamBatch, key: chex.PRNGKey):
-        del key
         alive = batch.alive.astype(jnp.float32)  # [B, N]
         weights = batch.weights[:, None] * alive
 
         a_next = policy(state.actor_target, batch.next_obs, None)
+        if config.target_noise > 0:
+            clip = 2.5 * config.target_noise
+            noise = jnp.clip(
+                config.target_noise * jax.random.normal(key, a_next.shape), -clip, clip
+            )
+            a_next = jnp.clip(a_next + noise, -1.0, 1.0)
         mean_next = others_mean(a_next, batch.next_alive)
-        q_next = q(state.critic_target, batch.next_obs, a_next, mean_next)
+        q_next = jax.vmap(q, in_axes=(0, None, None, None))(
+            state.critic_target, batch.next_obs, a_next, mean_next
+        )
+        q_next = jnp.min(q_next, axis=0)
         keep = (1.0 - batch.terminated)[:, None] * batch.next_alive
         y = jax.lax.stop_gradient(batch.agent_reward + config.gamma * keep * q_next)
         mean_now = others_mean(batch.actions, batch.alive)
 
         def critic_loss(params):
-            pred = q(params, batch.obs, batch.actions, mean_now)
+            pred = jax.vmap(q, in_axes=(0, None, None, None))(
+                params, batch.obs, batch.actions, mean_now
+            )
             loss = jnp.sum(weights * (pred - y) ** 2) / jnp.maximum(jnp.sum(alive), 1.0)
-            return loss, pred
+            return loss, pred[0]
 
         (loss_c, pred), grads = jax.value_and_grad(critic_loss, has_aux=True)(state.critic)
         updates, critic_opt = critic_tx.update(grads, state.critic_opt, state.critic)
@@ -150,7 +168,8 @@ def make_mfac(config: MFACConfig, obs_dim: int, state_dim: int, team_size: int) 
 
         def actor_loss(params):
             pre = networks.merge(actor_def, params)(batch.obs)
-            value = q(state.critic, batch.obs, jnp.tanh(pre), mean_now)
+            first = jax.tree.map(lambda x: x[0], state.critic)
+            value = q(first, batch.obs, jnp.tanh(pre), mean_now)
             objective = jnp.sum(alive * value) / jnp.maximum(jnp.sum(alive), 1.0)
             return -objective + config.action_l2 * jnp.mean(pre**2), objective
 
@@ -168,7 +187,7 @@ def make_mfac(config: MFACConfig, obs_dim: int, state_dim: int, team_size: int) 
             critic_opt=critic_opt,
         )
         metrics = {
-            "critic_loss": loss_c,
+            "critic_loss": loss_c / nc,
             "actor_loss": loss_a,
             "q_mean": objective,
             "target_mean": jnp.sum(alive * y) / jnp.maximum(jnp.sum(alive), 1.0),

@@ -31,17 +31,22 @@ def test_others_mean_skips_self_and_dead():
     np.testing.assert_allclose(lone, 0.0)
 
 
-def test_hand_computed_targets(built):
-    """y_i = r_i + γ (1 − terminated) alive′_i Q̄(o′_i, μ̄(o′_i), ā′_{-i}) over alive agents;
-    an agent removed in the step has no future."""
-    algo, state, update = built
+@pytest.mark.parametrize("num_critics", [1, 2])
+def test_hand_computed_targets(num_critics):
+    """y_i = r_i + γ (1 − terminated) alive′_i Q̄(o′_i, μ̄(o′_i), ā′_{-i}) over alive agents
+    (the minimum of the target critics with two); a UAV removed in the step has no future."""
+    algo = make_mfac(dataclasses.replace(SMALL, num_critics=num_critics), OBS, STATE, N)
+    state = algo.init(jax.random.key(0))
     batch = make_batch(jax.random.key(1), reward=2.0)
     next_alive = batch.next_alive.at[:, 0].set(False)  # agent 0 removed in the step
     batch = batch._replace(next_alive=next_alive, agent_reward=batch.agent_reward.at[:, 1].set(1.0))
-    _, metrics, _ = update(state, batch, jax.random.key(2))
+    _, metrics, _ = jax.jit(algo.update)(state, batch, jax.random.key(2))
 
     critic_def, _ = networks.split(networks.MLP([OBS + 4, 16, 1], rngs=networks.Rngs(0)))
-    q = networks.merge(critic_def, state.critic_target)
+    qs = [
+        networks.merge(critic_def, jax.tree.map(lambda x, c=c: x[c], state.critic_target))
+        for c in range(num_critics)
+    ]
     a_next = algo.policy(state.actor_target, batch.next_obs, None)
     ys = []
     for b in range(B):
@@ -50,7 +55,7 @@ def test_hand_computed_targets(built):
             others = [j for j in range(N) if j != i and live_next[j]]
             mean = np.mean(np.asarray(a_next[b])[others], 0) if others else np.zeros(2)
             x = jnp.concatenate([batch.next_obs[b, i], a_next[b, i], jnp.asarray(mean)])
-            future = float(q(x)[0]) if live_next[i] else 0.0
+            future = min(float(q(x)[0]) for q in qs) if live_next[i] else 0.0
             ys.append(float(batch.agent_reward[b, i]) + 0.9 * future)
     np.testing.assert_allclose(metrics["target_mean"], np.mean(ys), rtol=1e-5)
 
@@ -78,6 +83,8 @@ def test_config_validation():
         MFACConfig(gamma=1.0)
     with pytest.raises(ValueError, match="mfac: tau"):
         MFACConfig(tau=0.0)
+    with pytest.raises(ValueError, match="mfac: num_critics"):
+        MFACConfig(num_critics=3)
 
 
 def test_body_frame_gives_the_signed_bearing_of_each_slot():

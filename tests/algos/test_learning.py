@@ -1,0 +1,70 @@
+"""Learning smoke test: every algorithm's update solves a per-agent contextual bandit.
+
+Each agent's reward is -|a_i - target(o_i)|², the target being the first two features of its
+own observation, and every transition terminates. A deterministic actor trained through its
+critic must move its greedy action onto the target; a sign error, a wrong stop-gradient, a
+target network that never moves or a critic that ignores the actions all fail this.
+"""
+
+import jax
+import jax.numpy as jnp
+import pytest
+
+from jaxswarm.algos import MFACConfig, SMFMARLConfig, TeamBatch, make_mfac, make_smfmarl
+
+N, OBS, STATE, B = 4, 6, 10, 64
+FAST = dict(actor_hidden=(64,), critic_hidden=(64,), actor_lr=1e-3, critic_lr=1e-3)
+ALGOS = {
+    "smfmarl": lambda: make_smfmarl(SMFMARLConfig(**FAST), OBS, STATE, N),
+    "smfmarl-coalition_return": lambda: make_smfmarl(
+        SMFMARLConfig(**FAST, critic_loss="coalition_return"), OBS, STATE, N
+    ),
+    "mfac": lambda: make_mfac(MFACConfig(**FAST), OBS, STATE, N),
+}
+
+
+def bandit_batch(algo, actor, key) -> TeamBatch:
+    k_obs, k_act = jax.random.split(key)
+    obs = jax.random.uniform(k_obs, (B, N, OBS), minval=-1, maxval=1)
+    actions = algo.act(actor, obs, k_act, 0.3)
+    reward = -jnp.sum((actions - obs[..., :2]) ** 2, -1)
+    alive = jnp.ones((B, N), bool)
+    state = obs.reshape(B, -1)[:, :STATE]
+    return TeamBatch(
+        obs=obs,
+        state=state,
+        actions=actions,
+        alive=alive,
+        reward=reward.sum(-1),
+        agent_reward=reward,
+        terminated=jnp.ones(B),
+        next_obs=obs,
+        next_state=state,
+        next_alive=alive,
+        weights=jnp.ones(B),
+    )
+
+
+def greedy_error(algo, actor) -> float:
+    obs = jax.random.uniform(jax.random.key(99), (256, N, OBS), minval=-1, maxval=1)
+    actions = algo.policy(actor, obs, None)
+    return float(jnp.mean(jnp.sum((actions - obs[..., :2]) ** 2, -1)))
+
+
+@pytest.mark.parametrize("name", sorted(ALGOS))
+def test_update_learns_a_per_agent_bandit(name):
+    algo = ALGOS[name]()
+
+    def step(state, key):
+        key_batch, key_update = jax.random.split(key)
+        batch = bandit_batch(algo, algo.policy_params(state), key_batch)
+        return algo.update(state, batch, key_update)[0], None
+
+    state = algo.init(jax.random.key(0))
+    before = greedy_error(algo, algo.policy_params(state))
+    state, _ = jax.jit(lambda s, k: jax.lax.scan(step, s, k))(
+        state, jax.random.split(jax.random.key(1), 1500)
+    )
+    after = greedy_error(algo, algo.policy_params(state))
+    assert before > 0.3  # the untrained actor sits near a = 0
+    assert after < 0.05, f"{name}: greedy error {before:.3f} -> {after:.3f}"
