@@ -21,13 +21,11 @@ import dataclasses
 import chex
 import jax
 import jax.numpy as jnp
-import optax
-from flax import struct
 
 from jaxswarm import networks
+from jaxswarm.algos import common
 from jaxswarm.algos.base import Algorithm, TeamBatch, check_config
-
-ACTION_DIM = 2
+from jaxswarm.algos.common import ACTION_DIM
 
 
 @dataclasses.dataclass(frozen=True)
@@ -71,16 +69,6 @@ class MFACConfig:
         check_config("mfac", checks)
 
 
-@struct.dataclass
-class MFACState:
-    actor: chex.ArrayTree
-    critic: chex.ArrayTree
-    actor_target: chex.ArrayTree
-    critic_target: chex.ArrayTree
-    actor_opt: chex.ArrayTree
-    critic_opt: chex.ArrayTree
-
-
 def others_mean(actions: chex.Array, alive: chex.Array) -> chex.Array:
     """ā_{-i} f32[..., N, d]: the mean action of agent i's alive teammates (0 with none)."""
     a = jnp.where(alive[..., None], actions, 0.0)
@@ -95,15 +83,7 @@ def make_mfac(config: MFACConfig, obs_dim: int, state_dim: int, team_size: int) 
     del state_dim, team_size
     nc = config.num_critics
 
-    def make_actor(key: chex.PRNGKey) -> networks.Actor:
-        return networks.Actor(
-            obs_dim,
-            config.actor_hidden,
-            ACTION_DIM,
-            rngs=networks.Rngs(key),
-            egocentric=config.egocentric,
-        )
-
+    actor = common.deterministic_actor(obs_dim, config.actor_hidden, config.egocentric)
     features = networks.body_frame if config.egocentric else (lambda obs: obs)
     width = networks.body_frame_dim(obs_dim) if config.egocentric else obs_dim
 
@@ -111,41 +91,25 @@ def make_mfac(config: MFACConfig, obs_dim: int, state_dim: int, team_size: int) 
         sizes = [width + 2 * ACTION_DIM, *config.critic_hidden, 1]
         return networks.MLP(sizes, rngs=networks.Rngs(key))
 
-    actor_def, _ = networks.split(make_actor(jax.random.key(0)))
     critic_def, _ = networks.split(make_critic(jax.random.key(0)))
-    tx = lambda lr: optax.chain(optax.clip_by_global_norm(config.grad_clip), optax.adam(lr))
-    actor_tx, critic_tx = tx(config.actor_lr), tx(config.critic_lr)
+    actor_tx = common.adam(config.actor_lr, config.grad_clip)
+    critic_tx = common.adam(config.critic_lr, config.grad_clip)
 
     def q(params, obs, actions, mean_others):
         x = jnp.concatenate([features(obs), actions, mean_others], axis=-1)
         return networks.merge(critic_def, params)(x)[..., 0]
 
-    def init(key: chex.PRNGKey) -> MFACState:
+    def init(key: chex.PRNGKey) -> common.ActorCriticState:
         key_actor, key_critic = jax.random.split(key)
-        actor = networks.split(make_actor(key_actor))[1]
         critics = [networks.split(make_critic(k))[1] for k in jax.random.split(key_critic, nc)]
-        critic = jax.tree.map(lambda *xs: jnp.stack(xs), *critics)  # leading axis: critics
-        return MFACState(actor, critic, actor, critic, actor_tx.init(actor), critic_tx.init(critic))
+        return common.init_state(actor.init(key_actor), critics, actor_tx, critic_tx)
 
-    def policy(actor_params, obs: chex.Array, key: chex.PRNGKey) -> chex.Array:
-        del key
-        return jnp.tanh(networks.merge(actor_def, actor_params)(obs))
-
-    def act(actor_params, obs: chex.Array, key: chex.PRNGKey, sigma: chex.Array) -> chex.Array:
-        a = policy(actor_params, obs, key)
-        return jnp.clip(a + sigma * jax.random.normal(key, a.shape), -1.0, 1.0)
-
-    def update(state: MFACState, batch: TeamBatch, key: chex.PRNGKey):
+    def update(state: common.ActorCriticState, batch: TeamBatch, key: chex.PRNGKey):
         alive = batch.alive.astype(jnp.float32)  # [B, N]
         weights = batch.weights[:, None] * alive
 
-        a_next = policy(state.actor_target, batch.next_obs, None)
-        if config.target_noise > 0:
-            clip = 2.5 * config.target_noise
-            noise = jnp.clip(
-                config.target_noise * jax.random.normal(key, a_next.shape), -clip, clip
-            )
-            a_next = jnp.clip(a_next + noise, -1.0, 1.0)
+        a_next = actor.policy(state.actor_target, batch.next_obs, None)
+        a_next = common.smooth_targets(a_next, key, config.target_noise)
         mean_next = others_mean(a_next, batch.next_alive)
         q_next = jax.vmap(q, in_axes=(0, None, None, None))(
             state.critic_target, batch.next_obs, a_next, mean_next
@@ -163,29 +127,19 @@ def make_mfac(config: MFACConfig, obs_dim: int, state_dim: int, team_size: int) 
             return loss, pred[0]
 
         (loss_c, pred), grads = jax.value_and_grad(critic_loss, has_aux=True)(state.critic)
-        updates, critic_opt = critic_tx.update(grads, state.critic_opt, state.critic)
-        critic = optax.apply_updates(state.critic, updates)
+        critic, critic_opt = common.apply(critic_tx, grads, state.critic_opt, state.critic)
 
         def actor_loss(params):
-            pre = networks.merge(actor_def, params)(batch.obs)
+            pre = networks.merge(actor.graphdef, params)(batch.obs)
             first = jax.tree.map(lambda x: x[0], state.critic)
             value = q(first, batch.obs, jnp.tanh(pre), mean_now)
             objective = jnp.sum(alive * value) / jnp.maximum(jnp.sum(alive), 1.0)
             return -objective + config.action_l2 * jnp.mean(pre**2), objective
 
         (loss_a, objective), grads = jax.value_and_grad(actor_loss, has_aux=True)(state.actor)
-        updates, actor_opt = actor_tx.update(grads, state.actor_opt, state.actor)
-        actor = optax.apply_updates(state.actor, updates)
+        actor_params, actor_opt = common.apply(actor_tx, grads, state.actor_opt, state.actor)
 
-        polyak = lambda new, old: optax.incremental_update(new, old, config.tau)
-        new_state = MFACState(
-            actor=actor,
-            critic=critic,
-            actor_target=polyak(actor, state.actor_target),
-            critic_target=polyak(critic, state.critic_target),
-            actor_opt=actor_opt,
-            critic_opt=critic_opt,
-        )
+        new_state = common.advance(state, actor_params, critic, actor_opt, critic_opt, config.tau)
         metrics = {
             "critic_loss": loss_c / nc,
             "actor_loss": loss_a,
@@ -196,4 +150,4 @@ def make_mfac(config: MFACConfig, obs_dim: int, state_dim: int, team_size: int) 
         priorities = jnp.sum(td, -1) / jnp.maximum(jnp.sum(alive, -1), 1.0)
         return new_state, metrics, priorities
 
-    return Algorithm(init, act, update, policy, lambda state: state.actor)
+    return Algorithm(init, actor.act, update, actor.policy, lambda state: state.actor)

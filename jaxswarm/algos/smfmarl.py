@@ -20,18 +20,17 @@ K = 0 is plain mean-field actor-critic: the one coalition of agent i is every ot
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Literal
+from typing import Literal
 
 import chex
 import jax
 import jax.numpy as jnp
-import optax
-from flax import struct
 
 from jaxswarm import networks, shapley
+from jaxswarm.algos import common
 from jaxswarm.algos.base import Algorithm, TeamBatch, check_config
-
-ACTION_DIM = 2
+from jaxswarm.algos.common import ACTION_DIM, team_mean
+from jaxswarm.algos.smfmarl_agent import make_smfmarl_agent
 
 
 @dataclasses.dataclass(frozen=True)
@@ -58,6 +57,11 @@ class SMFMARLConfig:
             actions (TD3's target policy smoothing); 0 disables.
         egocentric: the actor and the critic's embedding read `networks.body_frame(o)`: the
             observation plus each slot's offset and bearing in the UAV's own frame.
+        critic_view: "team" (default): one coalition value v(s, m, c) of the team state, as
+            above. "agent": a coalition's value is the sum of its members' own values
+            q(o_j, a_j, m_C, c_C), each learnt from the member's own reward
+            (`jaxswarm.algos.smfmarl_agent`; critic_loss, mean_field and embed_dim do not
+            apply).
     """
 
     num_coalitions: int = 5
@@ -76,6 +80,7 @@ class SMFMARLConfig:
     target_noise: float = 0.0
     action_l2: float = 1e-3
     egocentric: bool = False
+    critic_view: Literal["team", "agent"] = "team"
 
     def __post_init__(self):
         checks = [
@@ -102,18 +107,9 @@ class SMFMARLConfig:
             (self.num_critics in (1, 2), "num_critics must be 1 or 2"),
             (self.target_noise >= 0, "target_noise must be >= 0"),
             (self.action_l2 >= 0, "action_l2 must be >= 0"),
+            (self.critic_view in ("team", "agent"), "critic_view must be team or agent"),
         ]
         check_config("smfmarl", checks)
-
-
-@struct.dataclass
-class SMFMARLState:
-    actor: Any
-    critic: Any
-    actor_target: Any
-    critic_target: Any
-    actor_opt: Any
-    critic_opt: Any
 
 
 def coalition_actor_values(value_fn, masks: chex.Array, actions: chex.Array) -> chex.Array:
@@ -129,29 +125,17 @@ def coalition_actor_values(value_fn, masks: chex.Array, actions: chex.Array) -> 
     return value_fn((others + actions[None]) / count[..., None], count / n)
 
 
-def team_mean(actions: chex.Array, alive: chex.Array) -> tuple[chex.Array, chex.Array]:
-    """(ā f32[..., d], N_alive f32[...]): the mean action of the alive agents."""
-    count = jnp.sum(alive, axis=-1).astype(actions.dtype)
-    total = jnp.sum(jnp.where(alive[..., None], actions, 0.0), axis=-2)
-    return total / jnp.maximum(count, 1.0)[..., None], count
-
-
 def make_smfmarl(config: SMFMARLConfig, obs_dim: int, state_dim: int, team_size: int) -> Algorithm:
     """SMFMARL for camps of `team_size` agents with observations f32[obs_dim] and team-centric
     global states f32[state_dim]."""
+    if config.critic_view == "agent":
+        return make_smfmarl_agent(config, obs_dim, state_dim, team_size)
     n = team_size
     k = config.num_coalitions
     nc = config.num_critics
     embed_dim = config.embed_dim if config.mean_field == "embedding" else 0
 
-    def make_actor(key: chex.PRNGKey) -> networks.Actor:
-        return networks.Actor(
-            obs_dim,
-            config.actor_hidden,
-            ACTION_DIM,
-            rngs=networks.Rngs(key),
-            egocentric=config.egocentric,
-        )
+    actor = common.deterministic_actor(obs_dim, config.actor_hidden, config.egocentric)
 
     def make_critic(key: chex.PRNGKey) -> networks.MeanFieldCritic:
         return networks.MeanFieldCritic(
@@ -165,12 +149,9 @@ def make_smfmarl(config: SMFMARLConfig, obs_dim: int, state_dim: int, team_size:
             egocentric=config.egocentric,
         )
 
-    actor_def, _ = networks.split(make_actor(jax.random.key(0)))
     critic_def, _ = networks.split(make_critic(jax.random.key(0)))
-    actor_tx = optax.chain(optax.clip_by_global_norm(config.grad_clip), optax.adam(config.actor_lr))
-    critic_tx = optax.chain(
-        optax.clip_by_global_norm(config.grad_clip), optax.adam(config.critic_lr)
-    )
+    actor_tx = common.adam(config.actor_lr, config.grad_clip)
+    critic_tx = common.adam(config.critic_lr, config.grad_clip)
 
     def coalitions(key: chex.PRNGKey, alive: chex.Array) -> chex.Array:
         """Fresh coalitions per transition, masks bool[B, K, N, N]; with K = 0 the single
@@ -180,22 +161,10 @@ def make_smfmarl(config: SMFMARLConfig, obs_dim: int, state_dim: int, team_size:
         keys = jax.random.split(key, alive.shape[0])
         return jax.vmap(shapley.coalition_masks, in_axes=(0, 0, None))(keys, alive, k)
 
-    def init(key: chex.PRNGKey) -> SMFMARLState:
+    def init(key: chex.PRNGKey) -> common.ActorCriticState:
         key_actor, key_critic = jax.random.split(key)
-        _, actor = networks.split(make_actor(key_actor))
         critics = [networks.split(make_critic(k))[1] for k in jax.random.split(key_critic, nc)]
-        critic = jax.tree.map(lambda *xs: jnp.stack(xs), *critics)  # leading axis: critics
-        return SMFMARLState(
-            actor, critic, actor, critic, actor_tx.init(actor), critic_tx.init(critic)
-        )
-
-    def policy(actor_params, obs: chex.Array, key: chex.PRNGKey) -> chex.Array:
-        del key
-        return jnp.tanh(networks.merge(actor_def, actor_params)(obs))
-
-    def act(actor_params, obs: chex.Array, key: chex.PRNGKey, sigma: chex.Array) -> chex.Array:
-        a = policy(actor_params, obs, key)
-        return jnp.clip(a + sigma * jax.random.normal(key, a.shape), -1.0, 1.0)
+        return common.init_state(actor.init(key_actor), critics, actor_tx, critic_tx)
 
     def credits(critic, z, masks, items, alive):
         """Q^sh f32[B, N] (eq. 14) for encoded states z f32[B, H]."""
@@ -227,17 +196,14 @@ def make_smfmarl(config: SMFMARLConfig, obs_dim: int, state_dim: int, team_size:
         v = jnp.concatenate([v.reshape(batch, -1), v_all[:, None]], axis=-1)
         return v, jnp.concatenate([valid, grand_weight], axis=-1)
 
-    def update(state: SMFMARLState, batch: TeamBatch, key: chex.PRNGKey):
+    def update(state: common.ActorCriticState, batch: TeamBatch, key: chex.PRNGKey):
         key_now, key_next, key_smooth = jax.random.split(key, 3)
         masks = coalitions(key_now, batch.alive)
         alive_f = batch.alive.astype(jnp.float32)
 
         # TARGET
-        a_next_raw = policy(state.actor_target, batch.next_obs, None)
-        if config.target_noise > 0:
-            clip = 2.5 * config.target_noise
-            noise = config.target_noise * jax.random.normal(key_smooth, a_next_raw.shape)
-            a_next_raw = jnp.clip(a_next_raw + jnp.clip(noise, -clip, clip), -1.0, 1.0)
+        a_next_raw = actor.policy(state.actor_target, batch.next_obs, None)
+        a_next_raw = common.smooth_targets(a_next_raw, key_smooth, config.target_noise)
         bootstrap = config.gamma * (1.0 - batch.terminated)
 
         def targets(params) -> chex.Array:
@@ -294,15 +260,14 @@ def make_smfmarl(config: SMFMARLConfig, obs_dim: int, state_dim: int, team_size:
             return jnp.sum(losses), jax.tree.map(lambda x: x[0], aux)
 
         (loss_c, (z, v_all)), grads = jax.value_and_grad(critics_loss, has_aux=True)(state.critic)
-        c_updates, critic_opt = critic_tx.update(grads, state.critic_opt, state.critic)
-        critic_params = optax.apply_updates(state.critic, c_updates)
+        critic_params, critic_opt = common.apply(critic_tx, grads, state.critic_opt, state.critic)
 
         # ACTOR (against the critic before this step's update, as in DDPG)
         critic = networks.merge(critic_def, jax.tree.map(lambda x: x[0], state.critic))
         z = jax.lax.stop_gradient(z)
 
         def actor_loss(params):
-            pre = networks.merge(actor_def, params)(batch.obs)  # [B, N, d]
+            pre = networks.merge(actor.graphdef, params)(batch.obs)  # [B, N, d]
             a = critic.items(batch.obs, jnp.tanh(pre))
 
             def one(z_b, masks_b, a_b):
@@ -315,17 +280,9 @@ def make_smfmarl(config: SMFMARLConfig, obs_dim: int, state_dim: int, team_size:
             return -objective + config.action_l2 * jnp.mean(pre**2), objective
 
         (loss_a, objective), grads = jax.value_and_grad(actor_loss, has_aux=True)(state.actor)
-        a_updates, actor_opt = actor_tx.update(grads, state.actor_opt, state.actor)
-        actor_params = optax.apply_updates(state.actor, a_updates)
-
-        polyak = lambda new, old: optax.incremental_update(new, old, config.tau)
-        new_state = SMFMARLState(
-            actor=actor_params,
-            critic=critic_params,
-            actor_target=polyak(actor_params, state.actor_target),
-            critic_target=polyak(critic_params, state.critic_target),
-            actor_opt=actor_opt,
-            critic_opt=critic_opt,
+        actor_params, actor_opt = common.apply(actor_tx, grads, state.actor_opt, state.actor)
+        new_state = common.advance(
+            state, actor_params, critic_params, actor_opt, critic_opt, config.tau
         )
         metrics = {
             "critic_loss": loss_c / nc,
@@ -336,4 +293,4 @@ def make_smfmarl(config: SMFMARLConfig, obs_dim: int, state_dim: int, team_size:
         priorities = jnp.abs(y - v_all)
         return new_state, metrics, priorities
 
-    return Algorithm(init, act, update, policy, lambda state: state.actor)
+    return Algorithm(init, actor.act, update, actor.policy, lambda state: state.actor)

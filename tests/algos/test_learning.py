@@ -19,6 +19,9 @@ ALGOS = {
     "smfmarl-coalition_return": lambda: make_smfmarl(
         SMFMARLConfig(**FAST, critic_loss="coalition_return"), OBS, STATE, N
     ),
+    "smfmarl-agent": lambda: make_smfmarl(
+        SMFMARLConfig(**FAST, critic_view="agent"), OBS, STATE, N
+    ),
     "mfac": lambda: make_mfac(MFACConfig(**FAST), OBS, STATE, N),
 }
 

@@ -10,7 +10,14 @@ import pytest
 from jaxswarm import networks
 from jaxswarm.algos import MFACConfig, make_mfac
 from jaxswarm.algos.mfac import others_mean
-from tests.algos.test_smfmarl import OBS, STATE, B, N, make_batch
+from tests.algos.test_smfmarl import (
+    OBS,
+    STATE,
+    B,
+    N,
+    assert_critic_fits_a_fixed_batch,
+    make_batch,
+)
 
 SMALL = MFACConfig(actor_hidden=(16,), critic_hidden=(16,), gamma=0.9)
 
@@ -69,13 +76,8 @@ def test_termination_stops_the_bootstrap(built):
 
 def test_critic_loss_decreases_on_a_fixed_batch(built):
     _, state, _ = built
-    update = jax.jit(make_mfac(dataclasses.replace(SMALL, critic_lr=3e-3), OBS, STATE, N).update)
-    batch = make_batch(jax.random.key(5), terminated=1.0, reward=3.0)
-    first = None
-    for step in range(200):
-        state, metrics, _ = update(state, batch, jax.random.key(step))
-        first = float(metrics["critic_loss"]) if first is None else first
-    assert float(metrics["critic_loss"]) < 0.1 * first
+    algo = make_mfac(dataclasses.replace(SMALL, critic_lr=3e-3), OBS, STATE, N)
+    assert_critic_fits_a_fixed_batch(algo, state, 5)
 
 
 def test_config_validation():

@@ -131,16 +131,22 @@ def test_updates_with_different_keys_draw_different_coalitions(algo):
     assert float(m1["actor_loss"]) == float(m1_again["actor_loss"])
 
 
-def test_critic_loss_decreases_on_a_fixed_batch(algo):
-    algo, state, _, config = algo
-    config = dataclasses.replace(config, critic_lr=3e-3)
-    update = jax.jit(make_smfmarl(config, OBS, STATE, N).update)
-    batch = make_batch(jax.random.key(9), terminated=1.0, reward=3.0)
+def assert_critic_fits_a_fixed_batch(algo, state, seed: int) -> None:
+    """200 updates on one terminal batch cut the critic loss tenfold (algo built with
+    critic_lr 3e-3); shared by every algorithm's tests."""
+    update = jax.jit(algo.update)
+    batch = make_batch(jax.random.key(seed), terminated=1.0, reward=3.0)
     first = None
     for step in range(200):
         state, metrics, _ = update(state, batch, jax.random.key(step))
         first = float(metrics["critic_loss"]) if first is None else first
     assert float(metrics["critic_loss"]) < 0.1 * first
+
+
+def test_critic_loss_decreases_on_a_fixed_batch(algo):
+    algo, state, _, config = algo
+    config = dataclasses.replace(config, critic_lr=3e-3)
+    assert_critic_fits_a_fixed_batch(make_smfmarl(config, OBS, STATE, N), state, 9)
 
 
 def test_k0_is_plain_mean_field():

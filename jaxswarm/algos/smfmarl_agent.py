@@ -1,0 +1,175 @@
+"""SMFMARL with a per-agent decomposed coalition value (`SMFMARLConfig.critic_view = "agent"`).
+
+The team view (the default, `jaxswarm.algos.smfmarl`) learns one coalition value v(s, m, c) per
+team state from the team reward. Here a coalition's value is the sum of its members' own
+values, each from the member's own observation and action and the coalition's mean field
+(eq. 13, mean of the members' actions, and the size fraction c):
+
+    v(C) = Σ_{j ∈ C} q_φ(o_j, a_j, m_C, c_C),
+
+so the Shapley credit of agent i in sample k is its own value plus its effect on the members
+already there:
+
+    v(C ∪ i) − v(C) = q(o_i, a_i, m⁺, c⁺) + Σ_{j ∈ C} [q(o_j, a_j, m⁺, c⁺) − q(o_j, a_j, m⁻, c⁻)].
+
+Critic: every member j of every sampled coalition C⁺_{k,i} = C_{k,i} ∪ {i} regresses
+q(o_j, a_j, m_C, c_C) (buffer actions) onto its own return
+y_j = r_j + γ (1 − terminated) alive′_j q̄(o′_j, ā′_j, m′, N′_alive/N), the bootstrap taken in the
+grand coalition of the target actor's actions at s′ (the minimum over target critics with
+`num_critics 2`). Actor: maximise the mean over alive i and samples k of v(C_{k,i} ∪ i) with
+agent i's action from μ_θ(o_i) and the members' current-policy actions held by
+`stop_gradient`; v(C_{k,i}) does not depend on a_i.
+
+q has the head trick of `MeanFieldCritic`: q = w·relu(P(o_j, a_j) + M(m, c)) + b with P computed
+once per agent and the linear M once per coalition, so evaluating every (coalition, member)
+pair costs O(head_width) each.
+"""
+
+from __future__ import annotations
+
+import chex
+import jax
+import jax.numpy as jnp
+from flax import nnx
+
+from jaxswarm import networks, shapley
+from jaxswarm.algos import common
+from jaxswarm.algos.base import Algorithm, TeamBatch
+from jaxswarm.algos.common import ACTION_DIM
+
+
+class MemberCritic(nnx.Module):
+    """q(o_j, a_j, m, c) = out(relu(P(o_j, a_j) + M(m, c)))."""
+
+    def __init__(self, obs_dim, hidden, head_width, *, rngs, egocentric=False):
+        self.egocentric = egocentric
+        width = networks.body_frame_dim(obs_dim) if egocentric else obs_dim
+        self.member = networks.MLP([width + ACTION_DIM, *hidden, head_width], rngs=rngs)
+        self.field = nnx.Linear(ACTION_DIM + 1, head_width, use_bias=False, rngs=rngs)
+        self.out = nnx.Linear(head_width, 1, rngs=rngs)
+
+    def members(self, obs: chex.Array, actions: chex.Array) -> chex.Array:
+        """P f32[..., head_width] of each agent's observation and action."""
+        obs = networks.body_frame(obs) if self.egocentric else obs
+        return self.member(jnp.concatenate([obs, actions], axis=-1))
+
+    def field_term(self, mean: chex.Array, frac: chex.Array) -> chex.Array:
+        return self.field(jnp.concatenate([mean, frac[..., None]], axis=-1))
+
+    def q(self, p: chex.Array, f: chex.Array) -> chex.Array:
+        return self.out(jax.nn.relu(p + f))[..., 0]
+
+
+def make_smfmarl_agent(config, obs_dim: int, state_dim: int, team_size: int) -> Algorithm:
+    """SMFMARL with per-agent decomposed coalition values (see the module docstring)."""
+    del state_dim
+    n = team_size
+    k = max(config.num_coalitions, 1)
+    nc = config.num_critics
+
+    actor = common.deterministic_actor(obs_dim, config.actor_hidden, config.egocentric)
+
+    def make_critic(key):
+        return MemberCritic(
+            obs_dim,
+            config.critic_hidden,
+            config.head_width,
+            rngs=networks.Rngs(key),
+            egocentric=config.egocentric,
+        )
+
+    critic_def, _ = networks.split(make_critic(jax.random.key(0)))
+    actor_tx = common.adam(config.actor_lr, config.grad_clip)
+    critic_tx = common.adam(config.critic_lr, config.grad_clip)
+
+    def init(key):
+        key_actor, key_critic = jax.random.split(key)
+        critics = [networks.split(make_critic(c))[1] for c in jax.random.split(key_critic, nc)]
+        return common.init_state(actor.init(key_actor), critics, actor_tx, critic_tx)
+
+    def coalitions_with_self(key, alive):
+        """bool[B, K, N, N]: C_{k,i} ∪ {i} for alive i (a dead i's row is empty)."""
+        keys = jax.random.split(key, alive.shape[0])
+        masks = jax.vmap(shapley.coalition_masks, in_axes=(0, 0, None))(keys, alive, k)
+        eye = jnp.eye(n, dtype=bool)[None, None]
+        return (masks | eye) & alive[:, None, :, None] & alive[:, None, None, :]
+
+    def grand(critic, obs, actions, alive):
+        """q_j in the grand coalition of the alive agents, f32[B, N]."""
+        mean, count = common.team_mean(actions, alive)
+        f = critic.field_term(mean, count / n)  # [B, H]
+        return critic.q(critic.members(obs, actions), f[:, None, :])
+
+    def update(state, batch: TeamBatch, key):
+        key_masks, key_smooth = jax.random.split(key)
+        masks = coalitions_with_self(key_masks, batch.alive).astype(jnp.float32)
+        alive = batch.alive.astype(jnp.float32)
+
+        a_next = actor.policy(state.actor_target, batch.next_obs, None)
+        a_next = common.smooth_targets(a_next, key_smooth, config.target_noise)
+        q_next = jax.vmap(
+            lambda p: grand(networks.merge(critic_def, p), batch.next_obs, a_next, batch.next_alive)
+        )(state.critic_target)
+        keep = (1.0 - batch.terminated)[:, None] * batch.next_alive
+        y = jax.lax.stop_gradient(batch.agent_reward + config.gamma * keep * jnp.min(q_next, 0))
+
+        # coalition means of the buffer actions, one per (sample, agent i): [B, K, N, d]
+        count = jnp.sum(masks, -1)
+        means = (
+            jnp.einsum("bkij,bjd->bkid", masks, batch.actions) / jnp.maximum(count, 1.0)[..., None]
+        )
+
+        def critic_loss(params):
+            critic = networks.merge(critic_def, params)
+            p = critic.members(batch.obs, batch.actions)  # [B, N, H]
+            f = critic.field_term(means, count / n)  # [B, K, N, H]
+            q = critic.q(p[:, None, None, :, :], f[:, :, :, None, :])  # [B, K, i, j]
+            err = masks * (q - y[:, None, None, :]) ** 2
+            per_transition = jnp.sum(err, (1, 2, 3)) / jnp.maximum(jnp.sum(masks, (1, 2, 3)), 1.0)
+            loss = jnp.mean(batch.weights * per_transition)
+            q_all = grand(critic, batch.obs, batch.actions, batch.alive)
+            return loss, q_all
+
+        def critics_loss(params):
+            losses, q_all = jax.vmap(critic_loss)(params)
+            return jnp.sum(losses), q_all[0]
+
+        (loss_c, q_all), grads = jax.value_and_grad(critics_loss, has_aux=True)(state.critic)
+        critic_params, critic_opt = common.apply(critic_tx, grads, state.critic_opt, state.critic)
+
+        critic = networks.merge(critic_def, jax.tree.map(lambda x: x[0], state.critic))
+
+        def actor_loss(params):
+            pre = networks.merge(actor.graphdef, params)(batch.obs)
+            a = jnp.tanh(pre)  # [B, N, d]
+            fixed = jax.lax.stop_gradient(a)
+            p_fixed = jax.lax.stop_gradient(critic.members(batch.obs, fixed))  # [B, N, H]
+            p_own = critic.members(batch.obs, a)  # [B, N, H], live for agent i's own term
+            others = masks * (1.0 - jnp.eye(n))[None, None]  # C_{k,i} without i
+            total = jnp.einsum("bkij,bjd->bkid", others, fixed) + a[:, None]
+            m_plus = total / jnp.maximum(count, 1.0)[..., None]
+            f = critic.field_term(m_plus, count / n)  # [B, K, N, H]
+            q_members = critic.q(p_fixed[:, None, None], f[:, :, :, None])  # [B, K, i, j]
+            q_own = critic.q(p_own[:, None], f)  # [B, K, N]
+            v = q_own + jnp.sum(others * q_members, -1)
+            valid = jnp.broadcast_to(alive[:, None, :], v.shape)
+            objective = jnp.sum(valid * v) / jnp.maximum(jnp.sum(valid), 1.0)
+            return -objective + config.action_l2 * jnp.mean(pre**2), objective
+
+        (loss_a, objective), grads = jax.value_and_grad(actor_loss, has_aux=True)(state.actor)
+        actor_params, actor_opt = common.apply(actor_tx, grads, state.actor_opt, state.actor)
+        new_state = common.advance(
+            state, actor_params, critic_params, actor_opt, critic_opt, config.tau
+        )
+        n_alive = jnp.maximum(jnp.sum(alive), 1.0)
+        metrics = {
+            "critic_loss": loss_c / nc,
+            "actor_loss": loss_a,
+            "q_mean": objective,
+            "target_mean": jnp.sum(alive * y) / n_alive,
+        }
+        td = jnp.abs(q_all - y) * alive
+        priorities = jnp.sum(td, -1) / jnp.maximum(jnp.sum(alive, -1), 1.0)
+        return new_state, metrics, priorities
+
+    return Algorithm(init, actor.act, update, actor.policy, lambda state: state.actor)

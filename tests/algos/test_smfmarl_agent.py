@@ -1,0 +1,72 @@
+"""SMFMARL with the per-agent decomposed coalition value (critic_view = "agent")."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxswarm import networks
+from jaxswarm.algos import SMFMARLConfig, make_smfmarl
+from jaxswarm.algos.smfmarl_agent import MemberCritic
+from tests.algos.test_smfmarl import (
+    OBS,
+    STATE,
+    B,
+    N,
+    assert_critic_fits_a_fixed_batch,
+    make_batch,
+)
+
+SMALL = SMFMARLConfig(
+    actor_hidden=(16,), critic_hidden=(16,), head_width=8, critic_view="agent", gamma=0.9
+)
+
+
+@pytest.fixture(scope="module")
+def built():
+    algo = make_smfmarl(SMALL, OBS, STATE, N)
+    return algo, algo.init(jax.random.key(0)), jax.jit(algo.update)
+
+
+def test_hand_computed_targets_bootstrap_in_the_grand_coalition(built):
+    """y_j = r_j + γ (1 − terminated) alive′_j q̄(o′_j, ā′_j, m′, N′/N), m′ the mean target
+    action of the alive agents at s′; a UAV removed in the step has no future."""
+    algo, state, update = built
+    batch = make_batch(jax.random.key(1), reward=2.0)
+    next_alive = batch.next_alive.at[:, 0].set(False)
+    batch = batch._replace(next_alive=next_alive, agent_reward=batch.agent_reward.at[:, 1].set(1.0))
+    _, metrics, _ = update(state, batch, jax.random.key(2))
+
+    critic_def, _ = networks.split(MemberCritic(OBS, (16,), 8, rngs=networks.Rngs(0)))
+    target = networks.merge(critic_def, jax.tree.map(lambda x: x[0], state.critic_target))
+    a_next = np.asarray(algo.policy(state.actor_target, batch.next_obs, None))
+    ys = []
+    for b in range(B):
+        live = np.asarray(next_alive[b])
+        mean = a_next[b][live].mean(0)
+        field = target.field_term(jnp.asarray(mean), jnp.asarray(live.sum() / N))
+        for j in np.flatnonzero(np.asarray(batch.alive[b])):
+            p = target.members(batch.next_obs[b, j], jnp.asarray(a_next[b, j]))
+            future = float(target.q(p, field)) if live[j] else 0.0
+            ys.append(float(batch.agent_reward[b, j]) + 0.9 * future)
+    np.testing.assert_allclose(metrics["target_mean"], np.mean(ys), rtol=1e-5)
+
+
+def test_termination_stops_the_bootstrap(built):
+    _, state, update = built
+    batch = make_batch(jax.random.key(3), terminated=1.0, reward=2.0)
+    _, metrics, _ = update(state, batch, jax.random.key(5))
+    np.testing.assert_allclose(metrics["target_mean"], 2.0 / N, rtol=1e-6)
+
+
+def test_critic_loss_decreases_on_a_fixed_batch(built):
+    _, state, _ = built
+    algo = make_smfmarl(dataclasses.replace(SMALL, critic_lr=3e-3), OBS, STATE, N)
+    assert_critic_fits_a_fixed_batch(algo, state, 4)
+
+
+def test_config_validation():
+    with pytest.raises(ValueError, match="critic_view"):
+        SMFMARLConfig(critic_view="both")
