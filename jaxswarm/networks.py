@@ -16,7 +16,16 @@ from flax import nnx
 
 from jaxswarm.env.observation import OWN_DIM, SLOT_DIM
 
-__all__ = ["MLP", "Actor", "MeanFieldCritic", "Rngs", "body_frame", "split", "merge"]
+__all__ = [
+    "MLP",
+    "Actor",
+    "MeanFieldCritic",
+    "MemberCritic",
+    "Rngs",
+    "body_frame",
+    "split",
+    "merge",
+]
 
 Rngs = nnx.Rngs
 
@@ -141,6 +150,40 @@ class MeanFieldCritic(nnx.Module):
 
     def __call__(self, state: chex.Array, mean: chex.Array, frac: chex.Array) -> chex.Array:
         return self.head(self.encode(state), mean, frac)
+
+
+class MemberCritic(nnx.Module):
+    """A coalition member's own value q(o_j, a_j, m, c) = out(relu(P(o_j, a_j) + M(m, c))),
+    m the coalition's mean action f32[action_dim] and c its size fraction (the agent-view
+    critic of `jaxswarm.algos.smfmarl_agent`). P runs once per agent, the linear M once per
+    coalition, so a (coalition, member) pair costs O(head_width)."""
+
+    def __init__(
+        self,
+        obs_dim: int,
+        hidden: Sequence[int],
+        head_width: int,
+        action_dim: int = 2,
+        *,
+        rngs: nnx.Rngs,
+        egocentric: bool = False,
+    ):
+        self.egocentric = egocentric
+        width = body_frame_dim(obs_dim) if egocentric else obs_dim
+        self.member = MLP([width + action_dim, *hidden, head_width], rngs=rngs)
+        self.field = nnx.Linear(action_dim + 1, head_width, use_bias=False, rngs=rngs)
+        self.out = nnx.Linear(head_width, 1, rngs=rngs)
+
+    def members(self, obs: chex.Array, actions: chex.Array) -> chex.Array:
+        """P f32[..., head_width] of each agent's observation and action."""
+        obs = body_frame(obs) if self.egocentric else obs
+        return self.member(jnp.concatenate([obs, actions], axis=-1))
+
+    def field_term(self, mean: chex.Array, frac: chex.Array) -> chex.Array:
+        return self.field(jnp.concatenate([mean, frac[..., None]], axis=-1))
+
+    def q(self, p: chex.Array, f: chex.Array) -> chex.Array:
+        return self.out(jax.nn.relu(p + f))[..., 0]
 
 
 def split(module: nnx.Module):

@@ -20,44 +20,18 @@ grand coalition of the target actor's actions at s′ (the minimum over target c
 agent i's action from μ_θ(o_i) and the members' current-policy actions held by
 `stop_gradient`; v(C_{k,i}) does not depend on a_i.
 
-q has the head trick of `MeanFieldCritic`: q = w·relu(P(o_j, a_j) + M(m, c)) + b with P computed
-once per agent and the linear M once per coalition, so evaluating every (coalition, member)
-pair costs O(head_width) each.
+q is `networks.MemberCritic`: w·relu(P(o_j, a_j) + M(m, c)) + b with P computed once per agent
+and the linear M once per coalition, so every (coalition, member) pair costs O(head_width).
 """
 
 from __future__ import annotations
 
-import chex
 import jax
 import jax.numpy as jnp
-from flax import nnx
 
 from jaxswarm import networks, shapley
 from jaxswarm.algos import common
 from jaxswarm.algos.base import Algorithm, TeamBatch
-from jaxswarm.algos.common import ACTION_DIM
-
-
-class MemberCritic(nnx.Module):
-    """q(o_j, a_j, m, c) = out(relu(P(o_j, a_j) + M(m, c)))."""
-
-    def __init__(self, obs_dim, hidden, head_width, *, rngs, egocentric=False):
-        self.egocentric = egocentric
-        width = networks.body_frame_dim(obs_dim) if egocentric else obs_dim
-        self.member = networks.MLP([width + ACTION_DIM, *hidden, head_width], rngs=rngs)
-        self.field = nnx.Linear(ACTION_DIM + 1, head_width, use_bias=False, rngs=rngs)
-        self.out = nnx.Linear(head_width, 1, rngs=rngs)
-
-    def members(self, obs: chex.Array, actions: chex.Array) -> chex.Array:
-        """P f32[..., head_width] of each agent's observation and action."""
-        obs = networks.body_frame(obs) if self.egocentric else obs
-        return self.member(jnp.concatenate([obs, actions], axis=-1))
-
-    def field_term(self, mean: chex.Array, frac: chex.Array) -> chex.Array:
-        return self.field(jnp.concatenate([mean, frac[..., None]], axis=-1))
-
-    def q(self, p: chex.Array, f: chex.Array) -> chex.Array:
-        return self.out(jax.nn.relu(p + f))[..., 0]
 
 
 def make_smfmarl_agent(config, obs_dim: int, state_dim: int, team_size: int) -> Algorithm:
@@ -70,7 +44,7 @@ def make_smfmarl_agent(config, obs_dim: int, state_dim: int, team_size: int) -> 
     actor = common.deterministic_actor(obs_dim, config.actor_hidden, config.egocentric)
 
     def make_critic(key):
-        return MemberCritic(
+        return networks.MemberCritic(
             obs_dim,
             config.critic_hidden,
             config.head_width,

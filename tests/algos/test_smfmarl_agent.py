@@ -9,7 +9,6 @@ import pytest
 
 from jaxswarm import networks
 from jaxswarm.algos import SMFMARLConfig, make_smfmarl
-from jaxswarm.algos.smfmarl_agent import MemberCritic
 from tests.algos.test_smfmarl import (
     OBS,
     STATE,
@@ -39,7 +38,7 @@ def test_hand_computed_targets_bootstrap_in_the_grand_coalition(built):
     batch = batch._replace(next_alive=next_alive, agent_reward=batch.agent_reward.at[:, 1].set(1.0))
     _, metrics, _ = update(state, batch, jax.random.key(2))
 
-    critic_def, _ = networks.split(MemberCritic(OBS, (16,), 8, rngs=networks.Rngs(0)))
+    critic_def, _ = networks.split(networks.MemberCritic(OBS, (16,), 8, rngs=networks.Rngs(0)))
     target = networks.merge(critic_def, jax.tree.map(lambda x: x[0], state.critic_target))
     a_next = np.asarray(algo.policy(state.actor_target, batch.next_obs, None))
     ys = []
