@@ -61,7 +61,7 @@ class SMFMARLConfig:
             above. "agent": a coalition's value is the sum of its members' own values
             q(o_j, a_j, m_C, c_C), each learnt from the member's own reward
             (`jaxswarm.algos.smfmarl_agent`; critic_loss, mean_field and embed_dim do not
-            apply).
+            apply, and num_coalitions 0 counts as 1).
     """
 
     num_coalitions: int = 5
