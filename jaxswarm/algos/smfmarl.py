@@ -62,6 +62,8 @@ class SMFMARLConfig:
             q(o_j, a_j, m_C, c_C), each learnt from the member's own reward
             (`jaxswarm.algos.smfmarl_agent`; critic_loss, mean_field and embed_dim do not
             apply, and num_coalitions 0 counts as 1).
+        member_weight: with the agent view, the weight of agent i's effect on the coalition's
+            members in its actor objective (1: the Shapley marginal, 0: its own value only).
     """
 
     num_coalitions: int = 5
@@ -81,6 +83,7 @@ class SMFMARLConfig:
     action_l2: float = 1e-3
     egocentric: bool = False
     critic_view: Literal["team", "agent"] = "team"
+    member_weight: float = 1.0
 
     def __post_init__(self):
         checks = [
@@ -108,6 +111,7 @@ class SMFMARLConfig:
             (self.target_noise >= 0, "target_noise must be >= 0"),
             (self.action_l2 >= 0, "action_l2 must be >= 0"),
             (self.critic_view in ("team", "agent"), "critic_view must be team or agent"),
+            (self.member_weight >= 0, "member_weight must be >= 0"),
         ]
         check_config("smfmarl", checks)
 

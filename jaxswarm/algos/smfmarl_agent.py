@@ -18,7 +18,8 @@ y_j = r_j + γ (1 − terminated) alive′_j q̄(o′_j, ā′_j, m′, N′_ali
 grand coalition of the target actor's actions at s′ (the minimum over target critics with
 `num_critics 2`). Actor: maximise the mean over alive i and samples k of v(C_{k,i} ∪ i) with
 agent i's action from μ_θ(o_i) and the members' current-policy actions held by
-`stop_gradient`; v(C_{k,i}) does not depend on a_i.
+`stop_gradient`; v(C_{k,i}) does not depend on a_i. `member_weight` scales the members' term
+(1: the Shapley marginal; 0: agent i's own value only).
 
 q is `networks.MemberCritic`: w·relu(P(o_j, a_j) + M(m, c)) + b with P computed once per agent
 and the linear M once per coalition, so every (coalition, member) pair costs O(head_width).
@@ -125,7 +126,7 @@ def make_smfmarl_agent(config, obs_dim: int, state_dim: int, team_size: int) -> 
             f = critic.field_term(m_plus, count / n)  # [B, K, N, H]
             q_members = critic.q(p_fixed[:, None, None], f[:, :, :, None])  # [B, K, i, j]
             q_own = critic.q(p_own[:, None], f)  # [B, K, N]
-            v = q_own + jnp.sum(others * q_members, -1)
+            v = q_own + config.member_weight * jnp.sum(others * q_members, -1)
             valid = jnp.broadcast_to(alive[:, None, :], v.shape)
             objective = jnp.sum(valid * v) / jnp.maximum(jnp.sum(valid), 1.0)
             return -objective + config.action_l2 * jnp.mean(pre**2), objective

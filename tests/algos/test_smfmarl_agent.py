@@ -69,3 +69,18 @@ def test_critic_loss_decreases_on_a_fixed_batch(built):
 def test_config_validation():
     with pytest.raises(ValueError, match="critic_view"):
         SMFMARLConfig(critic_view="both")
+    with pytest.raises(ValueError, match="member_weight"):
+        SMFMARLConfig(critic_view="agent", member_weight=-1.0)
+
+
+def test_member_weight_scales_only_the_members_term(built):
+    """The actor objective is linear in member_weight: own term + w · members' term."""
+    _, state, _ = built
+    batch = make_batch(jax.random.key(6))
+    objective = {}
+    for w in (0.0, 1.0, 2.0):
+        algo = make_smfmarl(dataclasses.replace(SMALL, member_weight=w), OBS, STATE, N)
+        objective[w] = float(jax.jit(algo.update)(state, batch, jax.random.key(7))[1]["q_mean"])
+    members = objective[1.0] - objective[0.0]
+    assert abs(members) > 1e-6
+    np.testing.assert_allclose(objective[2.0], objective[0.0] + 2 * members, rtol=1e-4, atol=1e-6)
