@@ -3,6 +3,7 @@ state layout, the actor, the optimisers, TD3's target smoothing and the Polyak s
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
 
@@ -15,6 +16,51 @@ from flax import struct
 from jaxswarm import networks
 
 ACTION_DIM = 2
+
+
+@dataclasses.dataclass(frozen=True)
+class ActorCriticConfig:
+    """Hyper-parameters every deterministic actor-critic here shares (defaults of SPEC §2.4).
+
+    Attributes:
+        gamma: discount. tau: Polyak rate of the target networks.
+        actor_lr, critic_lr: Adam learning rates. grad_clip: global-norm clip of each update.
+        actor_hidden: widths of the actor's hidden layers. critic_hidden: widths of the
+            critic's hidden layers (SMFMARL's team view: its state encoder).
+        action_l2: weight of the L2 penalty on the actor's pre-tanh outputs.
+        egocentric: the actor and the critic's per-agent input read `networks.body_frame(o)`:
+            the observation plus each slot's offset and bearing in the UAV's own frame.
+        num_critics: 1, or 2 for clipped double-Q targets (the minimum of two target critics,
+            TD3); the actor follows the first critic.
+        target_noise: std of the clipped (at 2.5 std) Gaussian noise on the target actor's
+            actions (TD3's target policy smoothing); 0 disables.
+    """
+
+    gamma: float = 0.99
+    tau: float = 0.005
+    actor_lr: float = 1e-4
+    critic_lr: float = 5e-4
+    grad_clip: float = 10.0
+    actor_hidden: tuple[int, ...] = (256, 256)
+    critic_hidden: tuple[int, ...] = (256, 256)
+    action_l2: float = 1e-3
+    egocentric: bool = False
+    num_critics: int = 1
+    target_noise: float = 0.0
+
+    def shared_checks(self) -> list[tuple[bool, str]]:
+        """The (ok, message) checks of these fields, for a subclass's `check_config`."""
+        return [
+            (0.0 <= self.gamma < 1.0, "gamma must be in [0, 1)"),
+            (0.0 < self.tau <= 1.0, "tau must be in (0, 1]"),
+            (self.actor_lr > 0 and self.critic_lr > 0, "learning rates must be > 0"),
+            (self.grad_clip > 0, "grad_clip must be > 0"),
+            (min(self.actor_hidden, default=0) >= 1, "actor_hidden must be positive widths"),
+            (min(self.critic_hidden, default=0) >= 1, "critic_hidden must be positive widths"),
+            (self.action_l2 >= 0, "action_l2 must be >= 0"),
+            (self.num_critics in (1, 2), "num_critics must be 1 or 2"),
+            (self.target_noise >= 0, "target_noise must be >= 0"),
+        ]
 
 
 @struct.dataclass

@@ -29,44 +29,12 @@ from jaxswarm.algos.common import ACTION_DIM
 
 
 @dataclasses.dataclass(frozen=True)
-class MFACConfig:
-    """MFAC hyper-parameters (the shared defaults of SPEC §2.4).
-
-    Attributes:
-        gamma: discount. tau: Polyak rate of the target networks.
-        actor_lr, critic_lr: Adam learning rates. grad_clip: global-norm clip of each update.
-        actor_hidden, critic_hidden: widths of the hidden layers.
-        action_l2: weight of the L2 penalty on the actor's pre-tanh outputs.
-        egocentric: actor and critic read `networks.body_frame(o)` (see SMFMARLConfig).
-        num_critics, target_noise: TD3-style clipped double-Q targets and target policy
-            smoothing, as in SMFMARLConfig (the actor follows the first critic).
-    """
-
-    gamma: float = 0.99
-    tau: float = 0.005
-    actor_lr: float = 1e-4
-    critic_lr: float = 5e-4
-    grad_clip: float = 10.0
-    actor_hidden: tuple[int, ...] = (256, 256)
-    critic_hidden: tuple[int, ...] = (256, 256)
-    action_l2: float = 1e-3
-    egocentric: bool = False
-    num_critics: int = 1
-    target_noise: float = 0.0
+class MFACConfig(common.ActorCriticConfig):
+    """MFAC hyper-parameters: those of `common.ActorCriticConfig` (the critic reads
+    `body_frame(o)` with `egocentric`)."""
 
     def __post_init__(self):
-        checks = [
-            (0.0 <= self.gamma < 1.0, "gamma must be in [0, 1)"),
-            (0.0 < self.tau <= 1.0, "tau must be in (0, 1]"),
-            (self.actor_lr > 0 and self.critic_lr > 0, "learning rates must be > 0"),
-            (self.grad_clip > 0, "grad_clip must be > 0"),
-            (min(self.actor_hidden, default=0) >= 1, "actor_hidden must be positive widths"),
-            (min(self.critic_hidden, default=0) >= 1, "critic_hidden must be positive widths"),
-            (self.action_l2 >= 0, "action_l2 must be >= 0"),
-            (self.num_critics in (1, 2), "num_critics must be 1 or 2"),
-            (self.target_noise >= 0, "target_noise must be >= 0"),
-        ]
-        check_config("mfac", checks)
+        check_config("mfac", self.shared_checks())
 
 
 def others_mean(actions: chex.Array, alive: chex.Array) -> chex.Array:

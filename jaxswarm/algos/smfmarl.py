@@ -34,29 +34,19 @@ from jaxswarm.algos.smfmarl_agent import make_smfmarl_agent
 
 
 @dataclasses.dataclass(frozen=True)
-class SMFMARLConfig:
-    """SMFMARL hyper-parameters (defaults of SPEC §2.4).
+class SMFMARLConfig(common.ActorCriticConfig):
+    """SMFMARL hyper-parameters (defaults of SPEC §2.4): those of `common.ActorCriticConfig`
+    and
 
     Attributes:
         num_coalitions: K, coalition samples per transition and update (0: plain mean field).
         critic_loss: "coalition_td" (default), "sum_td" (SQDDPG form) or "coalition_return".
-        gamma: discount. tau: Polyak rate of the target networks.
-        actor_lr, critic_lr: Adam learning rates. grad_clip: global-norm clip of each update.
-        actor_hidden: widths of the actor's hidden layers.
-        critic_hidden: widths of the critic's state encoder.
         head_width: width of the critic's hidden layer on [h, m, c].
-        action_l2: weight of the L2 penalty on the actor's pre-tanh outputs.
         mean_field: what a coalition's mean field averages. "action": its members' actions,
             eq. 13 as written. "embedding" (default): learned features φ(o_j, a_j) of each
             member's observation and action (f32[embed_dim]); with φ(o, a) = a it is eq. 13.
             With raw actions the critic cannot tell which agent did what, and every agent's
             actor gradient points the same way (see docs/design.md).
-        num_critics: 1, or 2 for clipped double-Q targets (the minimum of two target critics,
-            TD3); the actor follows the first critic.
-        target_noise: std of the clipped (at 2.5 std) Gaussian noise on the target actor's
-            actions (TD3's target policy smoothing); 0 disables.
-        egocentric: the actor and the critic's embedding read `networks.body_frame(o)`: the
-            observation plus each slot's offset and bearing in the UAV's own frame.
         critic_view: "team" (default): one coalition value v(s, m, c) of the team state, as
             above. "agent": a coalition's value is the sum of its members' own values
             q(o_j, a_j, m_C, c_C), each learnt from the member's own reward
@@ -68,20 +58,9 @@ class SMFMARLConfig:
 
     num_coalitions: int = 5
     critic_loss: Literal["coalition_td", "coalition_return", "sum_td"] = "coalition_td"
-    gamma: float = 0.99
-    tau: float = 0.005
-    actor_lr: float = 1e-4
-    critic_lr: float = 5e-4
-    grad_clip: float = 10.0
-    actor_hidden: tuple[int, ...] = (256, 256)
-    critic_hidden: tuple[int, ...] = (256, 256)
     head_width: int = 64
     mean_field: Literal["action", "embedding"] = "embedding"
     embed_dim: int = 16
-    num_critics: int = 1
-    target_noise: float = 0.0
-    action_l2: float = 1e-3
-    egocentric: bool = False
     critic_view: Literal["team", "agent"] = "team"
     member_weight: float = 1.0
 
@@ -92,24 +71,10 @@ class SMFMARLConfig:
                 self.critic_loss in ("coalition_td", "coalition_return", "sum_td"),
                 "critic_loss must be coalition_td, coalition_return or sum_td",
             ),
-            (0.0 <= self.gamma < 1.0, "gamma must be in [0, 1)"),
-            (0.0 < self.tau <= 1.0, "tau must be in (0, 1]"),
-            (self.actor_lr > 0 and self.critic_lr > 0, "learning rates must be > 0"),
-            (self.grad_clip > 0, "grad_clip must be > 0"),
-            (
-                len(self.actor_hidden) >= 1 and min(self.actor_hidden) >= 1,
-                "actor_hidden must be positive widths",
-            ),
-            (
-                len(self.critic_hidden) >= 1 and min(self.critic_hidden) >= 1,
-                "critic_hidden must be positive widths",
-            ),
+            *self.shared_checks(),
             (self.head_width >= 1, "head_width must be >= 1"),
             (self.mean_field in ("action", "embedding"), "mean_field must be action or embedding"),
             (self.embed_dim >= 1, "embed_dim must be >= 1"),
-            (self.num_critics in (1, 2), "num_critics must be 1 or 2"),
-            (self.target_noise >= 0, "target_noise must be >= 0"),
-            (self.action_l2 >= 0, "action_l2 must be >= 0"),
             (self.critic_view in ("team", "agent"), "critic_view must be team or agent"),
             (self.member_weight >= 0, "member_weight must be >= 0"),
         ]
