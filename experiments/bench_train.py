@@ -2,11 +2,12 @@
 
 Every variant's chunk is compiled and run once first; then all are timed in `--repeats`
 interleaved rounds (`--chunk-env-steps` env steps a chunk, learning on from the start), best
-round each. "collect only" runs the same
-chunk with no updates, so the learning share is the difference. Variants: the default config,
-and K (coalition samples) in `--ks`. Figures are env-steps/s of the whole program.
+round each. "collect only" runs the same chunk with no updates, so the learning share is the
+difference. Variants: the `--preset` config (default "tuned", the CLI's default) with K
+(coalition samples) in `--ks`, and as peers in the same run MFAC on the same preset and the
+"paper" preset. Figures are env-steps/s of the whole program.
 
-    python experiments/bench_train.py                  # default config, K in 1 5 10
+    python experiments/bench_train.py                  # tuned preset, K in 1 2 5 10
     python experiments/bench_train.py --ks 5 --repeats 2 --out docs/bench_train.json
 """
 
@@ -20,13 +21,16 @@ import time
 import jax
 import tyro
 
+from jaxswarm.presets import preset
 from jaxswarm.replay import buffer_bytes
 from jaxswarm.train import TrainConfig, make_train
 
 
 @dataclasses.dataclass(frozen=True)
 class Args:
-    ks: tuple[int, ...] = (1, 5, 10)
+    preset: str = "tuned"
+    ks: tuple[int, ...] = (1, 2, 5, 10)
+    peers: bool = True  # also MFAC on the same preset and the "paper" preset
     chunk_env_steps: int = 16_384
     repeats: int = 3
     out: str | None = None  # optional JSON file for the figures
@@ -44,17 +48,25 @@ def prepare(config: TrainConfig):
 
 
 def main(args: Args) -> dict:
-    base = TrainConfig(chunk_env_steps=args.chunk_env_steps, warmup_env_steps=0)
+    base = dataclasses.replace(
+        preset(args.preset), chunk_env_steps=args.chunk_env_steps, warmup_env_steps=0
+    )
     print(f"devices: {jax.devices()}; {platform.processor() or platform.machine()}")
     print(
-        f"default config: {base.num_envs} envs x {base.rollout_len} steps, "
+        f"preset {args.preset}: {base.num_envs} envs x {base.rollout_len} steps, "
         f"{base.updates_per_rollout} updates of {base.batch_size} per rollout, "
-        f"K={base.smfmarl.num_coalitions}, chunk {base.steps_per_chunk} env steps"
+        f"{base.smfmarl.critic_view} view, K={base.smfmarl.num_coalitions}, "
+        f"chunk {base.steps_per_chunk} env steps"
     )
     variants = {"collect only": dataclasses.replace(base, updates_per_rollout=0)}
     for k in args.ks:
         variants[f"K={k}"] = dataclasses.replace(
             base, smfmarl=dataclasses.replace(base.smfmarl, num_coalitions=k)
+        )
+    if args.peers:
+        variants["MFAC"] = dataclasses.replace(base, algo="mfac")
+        variants["paper preset"] = dataclasses.replace(
+            preset("paper"), chunk_env_steps=args.chunk_env_steps, warmup_env_steps=0
         )
     # Compile everything first, then time in interleaved rounds (best round each), so that a
     # drifting shared CPU affects every variant alike.

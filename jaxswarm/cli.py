@@ -257,6 +257,28 @@ def _train_config():
     return TrainConfig
 
 
+def parse_train_args(args: list[str]):
+    """`jaxswarm train` arguments: `--preset NAME` (see `jaxswarm.presets`; default "tuned")
+    picks the starting config, every other flag overrides a field of it."""
+    from jaxswarm import presets
+
+    name, rest, i = presets.DEFAULT_PRESET, [], 0
+    while i < len(args):
+        if args[i] == "--preset":
+            if i + 1 == len(args):
+                raise ValueError(f"--preset needs a name: one of {sorted(presets.PRESETS)}")
+            name, i = args[i + 1], i + 2
+        elif args[i].startswith("--preset="):
+            name, i = args[i].split("=", 1)[1], i + 1
+        else:
+            rest, i = rest + [args[i]], i + 1
+    base = presets.preset(name)
+    description = f"Train (preset {name}; --preset paper or tuned, see jaxswarm.presets)."
+    return tyro.cli(
+        type(base), default=base, args=rest, prog="jaxswarm train", description=description
+    )
+
+
 COMMANDS = {"train": (_train_config, train), "render": (lambda: RenderConfig, render)}
 
 
@@ -274,7 +296,10 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     config_cls, run = COMMANDS[name]
     try:
-        cfg = tyro.cli(config_cls(), args=rest, prog=f"jaxswarm {name}")
+        if name == "train":
+            cfg = parse_train_args(rest)
+        else:
+            cfg = tyro.cli(config_cls(), args=rest, prog=f"jaxswarm {name}")
         run(cfg)
     except (ValueError, FileNotFoundError, FileExistsError) as err:
         print(f"jaxswarm {name}: error: {err}", file=sys.stderr)

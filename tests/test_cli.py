@@ -42,6 +42,7 @@ def test_unknown_command():
     assert main(["fly"]) == 2
 
 
+# A tiny run on the default preset ("tuned").
 TRAIN_ARGS = [
     "--total-env-steps", "192", "--num-envs", "4", "--rollout-len", "4",
     "--updates-per-rollout", "1", "--batch-size", "8", "--buffer-size", "512",
@@ -49,8 +50,25 @@ TRAIN_ARGS = [
     "--final-eval-episodes", "4",
     "--team-size", "2", "--n-obs", "2", "--n-obs-allies", "1",
     "--smfmarl.actor-hidden", "8", "--smfmarl.critic-hidden", "8",
-    "--smfmarl.head-width", "4", "--smfmarl.embed-dim", "3",
+    "--smfmarl.head-width", "4", "--smfmarl.embed-dim", "3", "--opponent-pool", "2",
 ]  # fmt: skip
+
+
+def test_presets_set_the_starting_config_and_flags_override_it():
+    from jaxswarm.cli import parse_train_args
+    from jaxswarm.presets import tuned
+    from jaxswarm.train import TrainConfig
+
+    assert parse_train_args(["--preset", "paper"]) == TrainConfig()
+    assert parse_train_args([]) == tuned() != TrainConfig()
+    args = ["--batch-size", "32", "--preset=paper", "--smfmarl.num-coalitions", "3"]
+    cfg = parse_train_args(args)
+    assert (cfg.batch_size, cfg.smfmarl.num_coalitions, cfg.smfmarl.critic_view) == (32, 3, "team")
+    for bad in (["--preset", "best"], ["--preset"]):
+        proc = subprocess.run(
+            [sys.executable, "-m", "jaxswarm", "train", *bad], capture_output=True, text=True
+        )
+        assert proc.returncode == 2 and "--preset" in proc.stderr and "Traceback" not in proc.stderr
 
 
 def test_train_writes_a_run_that_resumes_exactly_and_loads_as_a_policy(tmp_path):

@@ -118,15 +118,16 @@ def make_smfmarl_agent(config, obs_dim: int, state_dim: int, team_size: int) -> 
             pre = networks.merge(actor.graphdef, params)(batch.obs)
             a = jnp.tanh(pre)  # [B, N, d]
             fixed = jax.lax.stop_gradient(a)
-            p_fixed = jax.lax.stop_gradient(critic.members(batch.obs, fixed))  # [B, N, H]
             p_own = critic.members(batch.obs, a)  # [B, N, H], live for agent i's own term
             others = masks * (1.0 - jnp.eye(n))[None, None]  # C_{k,i} without i
             total = jnp.einsum("bkij,bjd->bkid", others, fixed) + a[:, None]
             m_plus = total / jnp.maximum(count, 1.0)[..., None]
             f = critic.field_term(m_plus, count / n)  # [B, K, N, H]
-            q_members = critic.q(p_fixed[:, None, None], f[:, :, :, None])  # [B, K, i, j]
-            q_own = critic.q(p_own[:, None], f)  # [B, K, N]
-            v = q_own + config.member_weight * jnp.sum(others * q_members, -1)
+            v = critic.q(p_own[:, None], f)  # [B, K, N]
+            if config.member_weight > 0:  # static: weight 0 skips the members' pair terms
+                p_fixed = jax.lax.stop_gradient(critic.members(batch.obs, fixed))  # [B, N, H]
+                q_members = critic.q(p_fixed[:, None, None], f[:, :, :, None])  # [B, K, i, j]
+                v = v + config.member_weight * jnp.sum(others * q_members, -1)
             valid = jnp.broadcast_to(alive[:, None, :], v.shape)
             objective = jnp.sum(valid * v) / jnp.maximum(jnp.sum(valid), 1.0)
             return -objective + config.action_l2 * jnp.mean(pre**2), objective
