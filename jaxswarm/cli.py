@@ -251,12 +251,6 @@ def _keep_records(path: str, last_chunk: int) -> None:
     os.replace(tmp, path)
 
 
-def _train_config():
-    from jaxswarm.train import TrainConfig
-
-    return TrainConfig
-
-
 def parse_train_args(args: list[str]):
     """`jaxswarm train` arguments: `--preset NAME` (see `jaxswarm.presets`; default "tuned")
     picks the starting config, every other flag overrides a field of it."""
@@ -279,7 +273,11 @@ def parse_train_args(args: list[str]):
     )
 
 
-COMMANDS = {"train": (_train_config, train), "render": (lambda: RenderConfig, render)}
+def parse_render_args(args: list[str]) -> RenderConfig:
+    return tyro.cli(RenderConfig, args=args, prog="jaxswarm render")
+
+
+COMMANDS = {"train": (parse_train_args, train), "render": (parse_render_args, render)}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -294,13 +292,9 @@ def main(argv: list[str] | None = None) -> int:
             file=sys.stderr,
         )
         return 2
-    config_cls, run = COMMANDS[name]
+    parse, run = COMMANDS[name]
     try:
-        if name == "train":
-            cfg = parse_train_args(rest)
-        else:
-            cfg = tyro.cli(config_cls(), args=rest, prog=f"jaxswarm {name}")
-        run(cfg)
+        run(parse(rest))
     except (ValueError, FileNotFoundError, FileExistsError) as err:
         print(f"jaxswarm {name}: error: {err}", file=sys.stderr)
         return 2
