@@ -48,9 +48,13 @@ def prepare(config: TrainConfig):
 
 
 def main(args: Args) -> dict:
-    base = dataclasses.replace(
-        preset(args.preset), chunk_env_steps=args.chunk_env_steps, warmup_env_steps=0
-    )
+    def timed(name: str) -> TrainConfig:
+        """The named preset, learning from the start, in chunks of the benchmark's size."""
+        return dataclasses.replace(
+            preset(name), chunk_env_steps=args.chunk_env_steps, warmup_env_steps=0
+        )
+
+    base = timed(args.preset)
     print(f"devices: {jax.devices()}; {platform.processor() or platform.machine()}")
     print(
         f"preset {args.preset}: {base.num_envs} envs x {base.rollout_len} steps, "
@@ -65,9 +69,7 @@ def main(args: Args) -> dict:
         )
     if args.peers:
         variants["MFAC"] = dataclasses.replace(base, algo="mfac")
-        variants["paper preset"] = dataclasses.replace(
-            preset("paper"), chunk_env_steps=args.chunk_env_steps, warmup_env_steps=0
-        )
+        variants["paper preset"] = timed("paper")
     # Compile everything first, then time in interleaved rounds (best round each), so that a
     # drifting shared CPU affects every variant alike.
     prepared = {name: prepare(config) for name, config in variants.items()}

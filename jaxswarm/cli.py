@@ -6,6 +6,7 @@ place. Bad input ends with one line on stderr and exit status 2.
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import json
 import os
@@ -256,16 +257,13 @@ def parse_train_args(args: list[str]):
     picks the starting config, every other flag overrides a field of it."""
     from jaxswarm import presets
 
-    name, rest, i = presets.DEFAULT_PRESET, [], 0
-    while i < len(args):
-        if args[i] == "--preset":
-            if i + 1 == len(args):
-                raise ValueError(f"--preset needs a name: one of {sorted(presets.PRESETS)}")
-            name, i = args[i + 1], i + 2
-        elif args[i].startswith("--preset="):
-            name, i = args[i].split("=", 1)[1], i + 1
-        else:
-            rest, i = rest + [args[i]], i + 1
+    parser = argparse.ArgumentParser(add_help=False, allow_abbrev=False, exit_on_error=False)
+    parser.add_argument("--preset", default=presets.DEFAULT_PRESET)
+    try:
+        known, rest = parser.parse_known_args(args)
+    except argparse.ArgumentError:
+        raise ValueError(f"--preset needs a name: one of {sorted(presets.PRESETS)}") from None
+    name = known.preset
     base = presets.preset(name)
     description = f"Train (preset {name}; --preset paper or tuned, see jaxswarm.presets)."
     return tyro.cli(
