@@ -12,6 +12,8 @@ import os
 from typing import Any
 
 import jax
+import jax.numpy as jnp
+import numpy as np
 import orbax.checkpoint as ocp
 
 ITEMS = ("state", "policy")
@@ -27,9 +29,15 @@ def _to_saveable(tree: Any) -> Any:
 
 
 def _from_saveable(tree: Any, like: Any) -> Any:
-    return jax.tree.map(
-        lambda x, ref: jax.random.wrap_key_data(x) if _is_key(ref) else x, tree, like
-    )
+    """Back to `like`'s types. orbax returns arrays committed to a device; passing them through
+    the host makes them uncommitted, like freshly built ones, so a resumed run reuses the
+    compiled programs (and the persistent compilation cache) of a fresh one."""
+
+    def restore(x, ref):
+        x = jnp.asarray(np.asarray(x))
+        return jax.random.wrap_key_data(x) if _is_key(ref) else x
+
+    return jax.tree.map(restore, tree, like)
 
 
 def _abstract(tree: Any) -> Any:

@@ -15,9 +15,47 @@ import jax.numpy as jnp
 
 from jaxswarm.env import EnvParams, PursuitEvasion
 from jaxswarm.policies import Policy
-from jaxswarm.rollout import play_episode
+from jaxswarm.rollout import play_episodes
 
 PolicyPair = tuple[Policy, Any]
+
+
+def matches(
+    env: PursuitEvasion,
+    params: EnvParams,
+    first: PolicyPair,
+    rivals: dict[str, PolicyPair],
+    key: chex.PRNGKey,
+    num_episodes: int,
+) -> dict[str, dict[str, chex.Array]]:
+    """`match` of `first` against every rival, rival r with key `jax.random.split(key, R)[r]`,
+    all played in one batched rollout (`rollout.play_episodes`): one env program for every
+    rival and side assignment, so it compiles once however many rivals there are."""
+    return _play(env, params, first, rivals, jax.random.split(key, len(rivals)), num_episodes)
+
+
+def _play(env, params, first, rivals, rival_keys, num_episodes):
+    if num_episodes < 2 or num_episodes % 2:
+        raise ValueError(f"match: num_episodes must be even and >= 2, got {num_episodes}")
+    half = num_episodes // 2
+    pairs, keys = [], []
+    for rival, k in zip(rivals.values(), rival_keys):
+        key_red, key_blue = jax.random.split(k)
+        pairs += [(first, rival), (rival, first)]  # first is team 0, then team 1
+        keys += [jax.random.split(key_red, half), jax.random.split(key_blue, half)]
+    winners, _ = play_episodes(env, params, pairs, jnp.stack(keys))
+    out = {}
+    for r, name in enumerate(rivals):
+        as_red, as_blue = winners[2 * r], winners[2 * r + 1]
+        wins = jnp.sum(as_red == 0) + jnp.sum(as_blue == 1)
+        losses = jnp.sum(as_red == 1) + jnp.sum(as_blue == 0)
+        out[name] = {
+            "wins": wins,
+            "losses": losses,
+            "draws": num_episodes - wins - losses,
+            "win_rate": wins / num_episodes,
+        }
+    return out
 
 
 def match(
@@ -33,26 +71,7 @@ def match(
     Returns i32 counts from first's side: "wins", "losses", "draws" (a draw, or no winner within
     max_steps, which the env's truncation rule makes impossible), and f32 "win_rate".
     """
-    if num_episodes < 2 or num_episodes % 2:
-        raise ValueError(f"match: num_episodes must be even and >= 2, got {num_episodes}")
-    half = num_episodes // 2
-    key_red, key_blue = jax.random.split(key)
-
-    def winners(red: PolicyPair, blue: PolicyPair, key: chex.PRNGKey) -> chex.Array:
-        play = lambda k: play_episode(env, params, red, blue, k).winner
-        return jax.vmap(play)(jax.random.split(key, half))
-
-    as_red = winners(first, second, key_red)  # first is team 0
-    as_blue = winners(second, first, key_blue)  # first is team 1
-    wins = jnp.sum(as_red == 0) + jnp.sum(as_blue == 1)
-    losses = jnp.sum(as_red == 1) + jnp.sum(as_blue == 0)
-    draws = num_episodes - wins - losses
-    return {
-        "wins": wins,
-        "losses": losses,
-        "draws": draws,
-        "win_rate": wins / num_episodes,
-    }
+    return _play(env, params, first, {"second": second}, [key], num_episodes)["second"]
 
 
 def wilson_interval(successes: int, trials: int, z: float = 1.96) -> tuple[float, float]:

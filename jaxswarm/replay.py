@@ -78,7 +78,13 @@ def make_replay(
             del indices, priorities
             return state
 
-    return Replay(buf.init, buf.add, buf.can_sample, sample, update)
+    def init(item):
+        # flashbax starts its write index as a weakly typed int; a restored checkpoint holds a
+        # plain int32, and the two would trace (and compile) the training program twice
+        state = buf.init(item)
+        return jax.tree.map(lambda x: jnp.asarray(x, x.dtype), state)
+
+    return Replay(init, buf.add, buf.can_sample, sample, update)
 
 
 def buffer_bytes(state: Any) -> int:

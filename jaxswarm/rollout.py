@@ -1,7 +1,9 @@
-"""Play whole episodes of two camp policies (one `lax.scan`, vmappable over keys)."""
+"""Play whole episodes of two camp policies (one `lax.scan`, vmappable over keys), and many
+episodes of several policy pairs in one batched rollout."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any, NamedTuple
 
 import chex
@@ -83,3 +85,59 @@ def play_episode(
     )
     states = jax.tree.map(lambda s0, s: jnp.concatenate([s0[None], s]), state, states)
     return Trajectory(states, reward, done, winner, locks, length)
+
+
+def play_episodes(
+    env: PursuitEvasion,
+    params: EnvParams,
+    pairs: Sequence[tuple[tuple[Policy, Any], tuple[Policy, Any]]],
+    keys: chex.Array,
+    num_steps: int | None = None,
+) -> tuple[chex.Array, chex.Array]:
+    """(winner i32[P, E], length i32[P, E]) of E episodes of each of P (red, blue) pairs.
+
+    Episode e of pair p is the one `play_episode(env, params, red_p, blue_p, keys[p, e])`
+    plays, random stream included, but all P·E episodes step through one vmapped env program
+    and each policy is called once per step on its own pair's episodes: one env trace and one
+    compiled loop instead of P. keys: PRNG keys [P, E].
+    """
+    num_steps = int(params.max_steps) if num_steps is None else num_steps
+    n_pairs, per_pair = keys.shape[:2]
+    split = jax.vmap(jax.random.split)
+    pair_keys = split(keys.reshape(-1))  # as play_episode splits each key
+    first, rest = pair_keys[:, 0], pair_keys[:, 1]
+    obs, state = jax.vmap(env.reset, in_axes=(0, None))(first, params)
+    step_keys = jax.vmap(lambda k: jax.random.split(k, num_steps))(rest).T  # [T, P·E]
+    actions_of = [
+        jax.vmap(lambda o, k, red=red, blue=blue: joint_actions(env, o, k, red, blue))
+        for red, blue in pairs
+    ]
+    step = jax.vmap(env.step, in_axes=(0, 0, 0, None))
+
+    def body(carry, keys_t):
+        obs, state, over, winner, length = carry
+        both = split(keys_t)
+        key_act, key_step = both[:, 0], both[:, 1]
+        groups = lambda x: x.reshape((n_pairs, per_pair) + x.shape[1:])
+        actions = jnp.concatenate(
+            [act(o, k) for act, o, k in zip(actions_of, groups(obs), groups(key_act))]
+        )
+        next_obs, next_state, _, done, info = step(key_step, state, actions, params)
+        keep = lambda new, old: jnp.where(
+            over.reshape(over.shape + (1,) * (new.ndim - 1)), old, new
+        )
+        winner = jnp.where(over, winner, info["winner"])
+        length = length + (~over).astype(jnp.int32)
+        carry = (keep(next_obs, obs), jax.tree.map(keep, next_state, state), over | done)
+        return (*carry, winner, length), None
+
+    size = n_pairs * per_pair
+    init = (
+        obs,
+        state,
+        jnp.zeros(size, bool),
+        jnp.full(size, -2, jnp.int32),
+        jnp.zeros(size, jnp.int32),
+    )
+    (_, _, _, winner, length), _ = jax.lax.scan(body, init, step_keys)
+    return winner.reshape(n_pairs, per_pair), length.reshape(n_pairs, per_pair)

@@ -66,6 +66,8 @@ class TrainConfig:
             copy (default 0: pure self-play, as the paper). Its transitions go into the buffer
             like any other.
         sigma_start, sigma_end: exploration noise, annealed linearly over the run.
+        anneal_lr: the algorithm's learning rates fall linearly to 0 over the run's updates
+            (its `lr_decay_updates`); off (constant rates) by default, as the paper.
         reward_scale: multiplies the team reward (sum over a camp's agents) before learning.
         chunk_env_steps: env steps per compiled chunk (logging, evaluation, checkpoint).
         eval_episodes: episodes per evaluation match during training (both sides, even).
@@ -98,6 +100,7 @@ class TrainConfig:
     scripted_fraction: float = 0.0
     sigma_start: float = 0.2
     sigma_end: float = 0.05
+    anneal_lr: bool = False
     reward_scale: float = 0.1
     chunk_env_steps: int = 50_000
     eval_episodes: int = 64
@@ -174,6 +177,14 @@ class TrainConfig:
     @property
     def num_chunks(self) -> int:
         return max(1, math.ceil(self.total_env_steps / self.steps_per_chunk))
+
+    @property
+    def num_updates(self) -> int:
+        """Updates in the whole run: every iteration after the warm-up makes
+        updates_per_rollout."""
+        warm = math.ceil(self.warmup_env_steps / self.steps_per_iteration)
+        iterations = self.num_chunks * self.iterations_per_chunk
+        return max(iterations - warm, 0) * self.updates_per_rollout
 
     @property
     def algo_config(self) -> Any:
@@ -259,7 +270,10 @@ def make_train(config: TrainConfig) -> Trainer:
     )
     venv = VecEnv(env, config.num_envs)
     _, build = ALGORITHMS[config.algo]
-    algo = build(config.algo_config, env.obs_dim, env.n_agents * GLOBAL_DIM, n)
+    algo_config = config.algo_config
+    if config.anneal_lr:
+        algo_config = dataclasses.replace(algo_config, lr_decay_updates=config.num_updates)
+    algo = build(algo_config, env.obs_dim, env.n_agents * GLOBAL_DIM, n)
     replay = make_replay(
         capacity=config.buffer_size // 2,
         min_size=max(config.batch_size // 2, 1),
@@ -474,7 +488,7 @@ def config_from_dict(data: dict[str, Any]) -> TrainConfig:
 def make_evaluate(trainer: Trainer, num_episodes: int):
     """evaluate(state, key) -> {opponent: match counts}: the learner's greedy policy against the
     frozen opponent and the reference policies, each side half the episodes."""
-    from jaxswarm.evaluate import match
+    from jaxswarm.evaluate import matches
 
     algo, env, params = trainer.algo, trainer.env, trainer.params
 
@@ -488,10 +502,6 @@ def make_evaluate(trainer: Trainer, num_episodes: int):
             "pursuit": (REFERENCE_POLICIES["pursuit"], None),
             "random": (REFERENCE_POLICIES["random"], None),
         }
-        keys = jax.random.split(key, len(rivals))
-        return {
-            name: match(env, params, learner, rival, k, num_episodes)
-            for (name, rival), k in zip(rivals.items(), keys)
-        }
+        return matches(env, params, learner, rivals, key, num_episodes)
 
     return evaluate

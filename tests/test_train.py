@@ -49,6 +49,8 @@ def test_chunks_count_steps_and_updates_without_retracing(run):
     iters = TINY.iterations_per_chunk
     assert int(metrics[0]["updates"]) == iters - 2
     assert int(metrics[2]["updates"]) == 3 * iters - 2
+    three_chunks = dataclasses.replace(TINY, total_env_steps=3 * per_chunk)
+    assert three_chunks.num_updates == int(metrics[2]["updates"])
     assert not np.allclose(
         states[0].algo.actor["mlp"]["layers"][0]["kernel"].value,
         states[3].algo.actor["mlp"]["layers"][0]["kernel"].value,
@@ -137,3 +139,20 @@ def test_mfac_trains_on_the_same_trainer_with_the_training_reward_options():
     leaf = lambda s: np.asarray(s.algo.actor["mlp"]["layers"][0]["kernel"].value)
     assert not np.allclose(leaf(state), leaf(after))
     assert config_from_dict(config_to_dict(config)) == config
+
+
+def test_anneal_lr_decays_over_the_runs_updates(monkeypatch):
+    """make_train hands the algorithm lr_decay_updates = num_updates with anneal_lr, else 0."""
+    import jaxswarm.train as train_module
+
+    seen = []
+    config_cls, build = train_module.ALGORITHMS["smfmarl"]
+
+    def spy(algo_config, *shape):
+        seen.append(algo_config.lr_decay_updates)
+        return build(algo_config, *shape)
+
+    monkeypatch.setitem(train_module.ALGORITHMS, "smfmarl", (config_cls, spy))
+    make_train(TINY)
+    make_train(dataclasses.replace(TINY, anneal_lr=True))
+    assert seen == [0, TINY.num_updates] and TINY.num_updates == 4 * TINY.iterations_per_chunk - 2

@@ -34,6 +34,8 @@ class ActorCriticConfig:
             TD3); the actor follows the first critic.
         target_noise: std of the clipped (at 2.5 std) Gaussian noise on the target actor's
             actions (TD3's target policy smoothing); 0 disables.
+        lr_decay_updates: both learning rates fall linearly to 0 over this many updates (0:
+            constant). `TrainConfig.anneal_lr` sets it to the run's number of updates.
     """
 
     gamma: float = 0.99
@@ -47,6 +49,7 @@ class ActorCriticConfig:
     egocentric: bool = False
     num_critics: int = 1
     target_noise: float = 0.0
+    lr_decay_updates: int = 0
 
     def shared_checks(self) -> list[tuple[bool, str]]:
         """The (ok, message) checks of these fields, for a subclass's `check_config`."""
@@ -60,6 +63,7 @@ class ActorCriticConfig:
             (self.action_l2 >= 0, "action_l2 must be >= 0"),
             (self.num_critics in (1, 2), "num_critics must be 1 or 2"),
             (self.target_noise >= 0, "target_noise must be >= 0"),
+            (self.lr_decay_updates >= 0, "lr_decay_updates must be >= 0"),
         ]
 
 
@@ -104,9 +108,20 @@ def deterministic_actor(
     return DeterministicActor(graphdef, lambda key: networks.split(make(key))[1], policy, act)
 
 
-def adam(lr: float, grad_clip: float) -> optax.GradientTransformation:
-    """Adam after a global-norm clip of the gradient."""
+def adam(lr: float, grad_clip: float, decay_updates: int = 0) -> optax.GradientTransformation:
+    """Adam after a global-norm clip of the gradient; with decay_updates > 0 the rate falls
+    linearly from lr to 0 over that many updates."""
+    if decay_updates > 0:
+        lr = optax.linear_schedule(lr, 0.0, decay_updates)
     return optax.chain(optax.clip_by_global_norm(grad_clip), optax.adam(lr))
+
+
+def optimisers(config: ActorCriticConfig) -> tuple[optax.GradientTransformation, ...]:
+    """(actor_tx, critic_tx) of a config's learning rates, clip and decay."""
+    return tuple(
+        adam(lr, config.grad_clip, config.lr_decay_updates)
+        for lr in (config.actor_lr, config.critic_lr)
+    )
 
 
 def init_state(actor, critics: list, actor_tx, critic_tx) -> ActorCriticState:

@@ -60,8 +60,7 @@ def make_mfac(config: MFACConfig, obs_dim: int, state_dim: int, team_size: int) 
         return networks.MLP(sizes, rngs=networks.Rngs(key))
 
     critic_def, _ = networks.split(make_critic(jax.random.key(0)))
-    actor_tx = common.adam(config.actor_lr, config.grad_clip)
-    critic_tx = common.adam(config.critic_lr, config.grad_clip)
+    actor_tx, critic_tx = common.optimisers(config)
 
     def q(params, obs, actions, mean_others):
         x = jnp.concatenate([features(obs), actions, mean_others], axis=-1)

@@ -54,6 +54,9 @@ class SMFMARLConfig(common.ActorCriticConfig):
             apply, and num_coalitions 0 counts as 1).
         member_weight: with the agent view, the weight of agent i's effect on the coalition's
             members in its actor objective (1: the Shapley marginal, 0: its own value only).
+        critic_members: with the agent view, the critic regresses the value of every member of
+            each sampled coalition C_{k,i} ∪ i (True, K·N² terms a transition) or of agent i
+            alone (False, K·N terms: all that the actor reads when member_weight is 0).
     """
 
     num_coalitions: int = 5
@@ -63,6 +66,7 @@ class SMFMARLConfig(common.ActorCriticConfig):
     embed_dim: int = 16
     critic_view: Literal["team", "agent"] = "team"
     member_weight: float = 1.0
+    critic_members: bool = True
 
     def __post_init__(self):
         checks = [
@@ -119,8 +123,7 @@ def make_smfmarl(config: SMFMARLConfig, obs_dim: int, state_dim: int, team_size:
         )
 
     critic_def, _ = networks.split(make_critic(jax.random.key(0)))
-    actor_tx = common.adam(config.actor_lr, config.grad_clip)
-    critic_tx = common.adam(config.critic_lr, config.grad_clip)
+    actor_tx, critic_tx = common.optimisers(config)
 
     def coalitions(key: chex.PRNGKey, alive: chex.Array) -> chex.Array:
         """Fresh coalitions per transition, masks bool[B, K, N, N]; with K = 0 the single

@@ -12,8 +12,9 @@ already there:
 
     v(C ∪ i) − v(C) = q(o_i, a_i, m⁺, c⁺) + Σ_{j ∈ C} [q(o_j, a_j, m⁺, c⁺) − q(o_j, a_j, m⁻, c⁻)].
 
-Critic: every member j of every sampled coalition C⁺_{k,i} = C_{k,i} ∪ {i} regresses
-q(o_j, a_j, m_C, c_C) (buffer actions) onto its own return
+Critic: every member j of every sampled coalition C⁺_{k,i} = C_{k,i} ∪ {i} (with
+`critic_members False`, agent i alone) regresses q(o_j, a_j, m_C, c_C) (buffer actions) onto
+its own return
 y_j = r_j + γ (1 − terminated) alive′_j q̄(o′_j, ā′_j, m′, N′_alive/N), the bootstrap taken in the
 grand coalition of the target actor's actions at s′ (the minimum over target critics with
 `num_critics 2`). Actor: maximise the mean over alive i and samples k of v(C_{k,i} ∪ i) with
@@ -54,8 +55,7 @@ def make_smfmarl_agent(config, obs_dim: int, state_dim: int, team_size: int) -> 
         )
 
     critic_def, _ = networks.split(make_critic(jax.random.key(0)))
-    actor_tx = common.adam(config.actor_lr, config.grad_clip)
-    critic_tx = common.adam(config.critic_lr, config.grad_clip)
+    actor_tx, critic_tx = common.optimisers(config)
 
     def init(key):
         key_actor, key_critic = jax.random.split(key)
@@ -98,9 +98,15 @@ def make_smfmarl_agent(config, obs_dim: int, state_dim: int, team_size: int) -> 
             critic = networks.merge(critic_def, params)
             p = critic.members(batch.obs, batch.actions)  # [B, N, H]
             f = critic.field_term(means, count / n)  # [B, K, N, H]
-            q = critic.q(p[:, None, None, :, :], f[:, :, :, None, :])  # [B, K, i, j]
-            err = masks * (q - y[:, None, None, :]) ** 2
-            per_transition = jnp.sum(err, (1, 2, 3)) / jnp.maximum(jnp.sum(masks, (1, 2, 3)), 1.0)
+            if config.critic_members:  # every member j of C_{k,i} ∪ i: [B, K, i, j]
+                q = critic.q(p[:, None, None, :, :], f[:, :, :, None, :])
+                err, weight = masks * (q - y[:, None, None, :]) ** 2, masks
+            else:  # agent i only: [B, K, i]
+                q = critic.q(p[:, None], f)
+                weight = jnp.broadcast_to(alive[:, None, :], q.shape)
+                err = weight * (q - y[:, None, :]) ** 2
+            axes = tuple(range(1, err.ndim))
+            per_transition = jnp.sum(err, axes) / jnp.maximum(jnp.sum(weight, axes), 1.0)
             loss = jnp.mean(batch.weights * per_transition)
             q_all = grand(critic, batch.obs, batch.actions, batch.alive)
             return loss, q_all

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from jaxswarm import networks
-from jaxswarm.algos import MFACConfig, make_mfac
+from jaxswarm.algos import MFACConfig, common, make_mfac
 from jaxswarm.algos.mfac import others_mean
 from tests.algos.test_smfmarl import (
     OBS,
@@ -108,3 +108,17 @@ def test_body_frame_gives_the_signed_bearing_of_each_slot():
     np.testing.assert_allclose(ego[1], 0.0)  # the empty slot
     home = f[-2:]  # the centre lies at world direction π from here, 0.5 L away
     np.testing.assert_allclose(home, [-0.5 * np.cos(heading), 0.5 * np.sin(heading)], atol=1e-6)
+
+
+def test_learning_rate_decays_linearly_to_zero():
+    """`lr_decay_updates`: with a constant gradient Adam's step is the rate itself, which falls
+    linearly from lr to 0 over the decay and stays there."""
+    tx = common.adam(0.1, 10.0, decay_updates=4)
+    params = jnp.ones(3)
+    opt = tx.init(params)
+    steps = []
+    for _ in range(6):
+        new, opt = common.apply(tx, jnp.ones(3), opt, params)
+        steps.append(float(jnp.max(jnp.abs(new - params))))
+        params = new
+    np.testing.assert_allclose(steps, [0.1, 0.075, 0.05, 0.025, 0.0, 0.0], rtol=1e-4, atol=1e-7)

@@ -1,0 +1,81 @@
+"""How a trained policy wins and loses: for each side assignment against a reference policy,
+win / loss / draw counts, episode length, UAVs alive at the end and how each camp's UAVs were
+lost (caught, or out of the arena).
+
+    python experiments/outcomes.py runs/train --opponent random --episodes 200
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import sys
+
+import jax
+import jax.numpy as jnp
+import tyro
+
+
+@dataclasses.dataclass(frozen=True)
+class Args:
+    run_dir: tyro.conf.Positional[str]
+    opponent: str = "random"  # a reference policy: random, pursuit or evade
+    episodes: int = 200  # per side assignment
+    seed: int = 7
+
+
+def outcomes(env, params, red, blue, keys, learner_team: int) -> dict[str, float]:
+    """Means over episodes, from the learner's side (team `learner_team`)."""
+    from jaxswarm.rollout import play_episode
+
+    def one(key):
+        traj = play_episode(env, params, red, blue, key)
+        last = jax.tree.map(lambda x: x[-1], traj.states)
+        gone = ~last.alive
+        outside = jnp.any(jnp.abs(last.pos) > params.arena_half_size, axis=-1)  # dead stay put
+        return traj.winner, traj.length, last.alive, gone & outside, gone & ~outside
+
+    winner, length, alive, out, caught = jax.jit(jax.vmap(one))(keys)
+    mine = env.team_ids == learner_team
+    mean = lambda x, rows: round(float(jnp.mean(jnp.sum(x[:, rows], -1))), 2)
+    return {
+        "wins": int(jnp.sum(winner == learner_team)),
+        "losses": int(jnp.sum(winner == 1 - learner_team)),
+        "draws": int(jnp.sum(winner == -1)),
+        "length": round(float(jnp.mean(length)), 1),
+        "alive at the end (learner, opponent)": (mean(alive, mine), mean(alive, ~mine)),
+        "caught (learner, opponent)": (mean(caught, mine), mean(caught, ~mine)),
+        "left the arena (learner, opponent)": (mean(out, mine), mean(out, ~mine)),
+    }
+
+
+def main(args: Args) -> dict:
+    import jaxswarm
+    from jaxswarm.env import PursuitEvasion
+    from jaxswarm.policies import get_policy
+    from jaxswarm.train import config_from_dict
+
+    policy, params = jaxswarm.load_policy(args.run_dir)  # clear errors for a bad run_dir
+    with open(os.path.join(args.run_dir, "config.json")) as f:
+        config = config_from_dict(json.load(f))
+    n = config.team_size
+    env = PursuitEvasion(n, n, config.n_obs, config.n_obs_allies)
+    env_params = env.default_params.replace(max_steps=config.max_steps)
+    learner, rival = (policy, params), (get_policy(args.opponent), None)
+    keys = jax.random.split(jax.random.key(args.seed), args.episodes)
+    result = {
+        "learner red": outcomes(env, env_params, learner, rival, keys, 0),
+        "learner blue": outcomes(env, env_params, rival, learner, keys, 1),
+    }
+    for side, r in result.items():
+        print(f"{side} vs {args.opponent}: " + ", ".join(f"{k} {v}" for k, v in r.items()))
+    return result
+
+
+if __name__ == "__main__":
+    try:
+        main(tyro.cli(Args))
+    except (ValueError, FileNotFoundError) as err:
+        print(f"outcomes: error: {err}", file=sys.stderr)
+        sys.exit(2)

@@ -1,0 +1,32 @@
+"""Test-session settings: cheaper XLA compilation and one compilation cache for the session.
+
+The tests run tiny configs, so compiling, not running, is most of their time:
+- XLA's CPU backend compiles with LLVM optimisation level 0 (`XLA_FLAGS`, appended to any the
+  caller set): about a quarter off the trainer and CLI tests. It changes how fast the compiled
+  code runs, not what it computes; speed is measured in experiments/, never here.
+- Several tests compile the same programs (the CLI test's run and its resume). JAX's persistent
+  compilation cache, in a fresh temporary folder removed at the end, loads a program compiled
+  once in the session instead of compiling it again; nothing leaks between sessions or into CI.
+"""
+
+import os
+import shutil
+import tempfile
+
+os.environ["XLA_FLAGS"] = (
+    os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=0"
+).strip()
+
+import jax  # noqa: E402  (after XLA_FLAGS, which the backend reads when it starts)
+
+_CACHE_DIR = tempfile.mkdtemp(prefix="jaxswarm-test-xla-")
+
+
+def pytest_configure(config):
+    jax.config.update("jax_compilation_cache_dir", _CACHE_DIR)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+
+
+def pytest_unconfigure(config):
+    shutil.rmtree(_CACHE_DIR, ignore_errors=True)
