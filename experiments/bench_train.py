@@ -21,14 +21,14 @@ import time
 import jax
 import tyro
 
-from jaxswarm.presets import preset
+from jaxswarm.presets import DEFAULT_PRESET, preset
 from jaxswarm.replay import buffer_bytes
 from jaxswarm.train import TrainConfig, make_train
 
 
 @dataclasses.dataclass(frozen=True)
 class Args:
-    preset: str = "tuned"
+    preset: str = DEFAULT_PRESET
     ks: tuple[int, ...] = (1, 2, 5, 10)
     peers: bool = True  # also MFAC on the same preset and the "paper" preset
     chunk_env_steps: int = 16_384

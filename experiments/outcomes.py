@@ -52,16 +52,13 @@ def outcomes(env, params, red, blue, keys, learner_team: int) -> dict[str, float
 
 def main(args: Args) -> dict:
     import jaxswarm
-    from jaxswarm.env import PursuitEvasion
     from jaxswarm.policies import get_policy
-    from jaxswarm.train import config_from_dict
+    from jaxswarm.train import config_from_dict, make_train
 
     policy, params = jaxswarm.load_policy(args.run_dir)  # clear errors for a bad run_dir
     with open(os.path.join(args.run_dir, "config.json")) as f:
-        config = config_from_dict(json.load(f))
-    n = config.team_size
-    env = PursuitEvasion(n, n, config.n_obs, config.n_obs_allies)
-    env_params = env.default_params.replace(max_steps=config.max_steps)
+        trainer = make_train(config_from_dict(json.load(f)))  # the run's env and params
+    env, env_params = trainer.env, trainer.params
     learner, rival = (policy, params), (get_policy(args.opponent), None)
     keys = jax.random.split(jax.random.key(args.seed), args.episodes)
     result = {
