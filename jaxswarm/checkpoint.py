@@ -3,7 +3,7 @@
 This is the only module that imports orbax. A run directory holds `checkpoints/<step>/` with
 two items: "state" (every array of the `TrainState`: parameters, optimiser, replay buffer,
 opponent, env states, keys, counters, so a resumed run continues exactly) and "policy" (the
-learner's policy parameters, which is all `jaxswarm.load_policy` reads).
+run's policy parameters, `TrainState.policy`, which is all `jaxswarm.load_policy` reads).
 """
 
 from __future__ import annotations

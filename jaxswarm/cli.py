@@ -205,7 +205,7 @@ def train(cfg) -> dict:
                     }
                 )
                 f.write(json.dumps(record) + "\n")
-        ckpt.save(c + 1, state, jax.vmap(trainer.algo.policy_params)(state.algo))
+        ckpt.save(c + 1, state, state.policy)
         bar.update(cfg.steps_per_chunk * cfg.num_seeds)
         bar.set_postfix(
             win_pursuit=f"{float(np.mean(ev['pursuit']['win_rate'])):.2f}",
@@ -215,10 +215,9 @@ def train(cfg) -> dict:
     bar.close()
     ckpt.wait()
     elapsed = time.perf_counter() - t_start
+    final_keys = jax.random.split(jax.random.key(cfg.seed + 20_000), cfg.num_seeds)
     final_eval = jax.jit(jax.vmap(make_evaluate(trainer, cfg.final_eval_episodes)))
-    ev = jax.device_get(
-        final_eval(state, jax.random.split(jax.random.key(cfg.seed + 20_000), cfg.num_seeds))
-    )
+    ev = jax.device_get(final_eval(state, final_keys))
     final = {
         "env_steps": int(np.asarray(state.env_steps)[0]),
         "updates": int(np.asarray(state.updates)[0]),
@@ -227,12 +226,18 @@ def train(cfg) -> dict:
         "seeds": [int(s) for s in seeds],
         "eval": _jsonable(ev),
     }
+    if cfg.policy_average > 0:  # what averaging changed: the latest actor on the same episodes
+        latest_eval = jax.jit(jax.vmap(make_evaluate(trainer, cfg.final_eval_episodes, True)))
+        final["eval_latest_actor"] = _jsonable(jax.device_get(latest_eval(state, final_keys)))
     _write_json(os.path.join(out, "final.json"), final)
     plot_curves(metrics_path, os.path.join(out, "curves.png"))
     ckpt.close()
     for name in ("random", "pursuit", "opponent"):
         rates = ", ".join(f"{r:.2f}" for r in np.atleast_1d(ev[name]["win_rate"]))
         print(f"final win rate vs {name} ({cfg.final_eval_episodes} episodes, both sides): {rates}")
+        if "eval_latest_actor" in final:
+            latest = np.atleast_1d(final["eval_latest_actor"][name]["win_rate"])
+            print("  the latest actor instead: " + ", ".join(f"{r:.2f}" for r in latest))
     print(
         f"run directory: {out} (config.json, metrics.jsonl, curves.png, final.json, checkpoints/)"
     )

@@ -32,6 +32,7 @@ import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optax
 from flax import struct
 
 from jaxswarm.algos import ALGORITHMS, Algorithm, MFACConfig, SMFMARLConfig, TeamBatch
@@ -68,6 +69,13 @@ class TrainConfig:
         sigma_start, sigma_end: exploration noise, annealed linearly over the run.
         anneal_lr: the algorithm's learning rates fall linearly to 0 over the run's updates
             (its `lr_decay_updates`); off (constant rates) by default, as the paper.
+        policy_average: Polyak rate, per collection-and-learning iteration, of the run's
+            policy (`TrainState.policy`: what evaluation plays, checkpoints keep and
+            `load_policy` returns): policy <- (1 - rate) policy + rate latest actor. 0 (the
+            default, the paper): the run's policy is the latest actor. Collection always uses
+            the latest actor. See docs/design.md ("Averaged policy").
+        average_opponents: opponent replacements copy the averaged policy instead of the
+            latest actor.
         reward_scale: multiplies the team reward (sum over a camp's agents) before learning.
         chunk_env_steps: env steps per compiled chunk (logging, evaluation, checkpoint).
         eval_episodes: episodes per evaluation match during training (both sides, even).
@@ -101,6 +109,8 @@ class TrainConfig:
     sigma_start: float = 0.2
     sigma_end: float = 0.05
     anneal_lr: bool = False
+    policy_average: float = 0.0
+    average_opponents: bool = False
     reward_scale: float = 0.1
     chunk_env_steps: int = 50_000
     eval_episodes: int = 64
@@ -146,6 +156,7 @@ class TrainConfig:
             ),
             (0.0 <= self.scripted_fraction <= 1.0, "scripted_fraction must be in [0, 1]"),
             (self.sigma_start >= 0 and self.sigma_end >= 0, "sigma_start/end must be >= 0"),
+            (0.0 <= self.policy_average <= 1.0, "policy_average must be in [0, 1]"),
             (self.reward_scale > 0, "reward_scale must be > 0"),
             (self.chunk_env_steps >= 1, "chunk_env_steps must be >= 1"),
             (
@@ -204,6 +215,7 @@ class Item(NamedTuple):
 @struct.dataclass
 class TrainState:
     algo: Any
+    policy: Any  # the run's policy params (the latest actor, or its average: policy_average)
     opponent: Any  # frozen policy params, stacked on a leading opponent_pool axis
     buffer: Any
     env_state: EnvState  # [num_envs, ...]
@@ -329,9 +341,11 @@ def make_train(config: TrainConfig) -> Trainer:
             next_state=jax.tree.map(lambda x: x[0], env_state),
         )
         zero = jnp.array(0, jnp.int32)
+        policy = algo.policy_params(algo_state)
         return TrainState(
             algo=algo_state,
-            opponent=jax.tree.map(lambda x: jnp.stack([x] * pool), algo.policy_params(algo_state)),
+            policy=policy,
+            opponent=jax.tree.map(lambda x: jnp.stack([x] * pool), policy),
             buffer=replay.init(example),
             env_state=env_state,
             obs=obs,
@@ -432,19 +446,34 @@ def make_train(config: TrainConfig) -> Trainer:
         (algo_state, buffer), metrics = jax.lax.cond(ready, do_updates, skip, (ts.algo, buffer))
         updates = ts.updates + jnp.where(ready, config.updates_per_rollout, 0)
 
+        latest = algo.policy_params(algo_state)
+        policy = latest
+        if config.policy_average > 0:
+            policy = optax.incremental_update(latest, ts.policy, config.policy_average)
+
         # SELF-PLAY: replace the frozen opponent at a fixed interval
         swap = env_steps - ts.last_swap >= config.selfplay_interval
         slot = latest_slot(ts.swaps + 1)
         opponent = jax.tree.map(
             lambda new, old: old.at[slot].set(jnp.where(swap, new, old[slot])),
-            algo.policy_params(algo_state),
+            policy if config.average_opponents else latest,
             ts.opponent,
         )
         last_swap = jnp.where(swap, env_steps, ts.last_swap)
         swaps = ts.swaps + swap.astype(jnp.int32)
 
         ts = TrainState(
-            algo_state, opponent, buffer, env_state, obs, key, env_steps, updates, last_swap, swaps
+            algo_state,
+            policy,
+            opponent,
+            buffer,
+            env_state,
+            obs,
+            key,
+            env_steps,
+            updates,
+            last_swap,
+            swaps,
         )
         metrics = dict(metrics, **stats, learning=ready.astype(jnp.float32), sigma=sigma)
         return ts, metrics
@@ -485,15 +514,16 @@ def config_from_dict(data: dict[str, Any]) -> TrainConfig:
     return TrainConfig(**data)
 
 
-def make_evaluate(trainer: Trainer, num_episodes: int):
-    """evaluate(state, key) -> {opponent: match counts}: the learner's greedy policy against the
-    frozen opponent and the reference policies, each side half the episodes."""
+def make_evaluate(trainer: Trainer, num_episodes: int, latest: bool = False):
+    """evaluate(state, key) -> {opponent: match counts}: the run's greedy policy
+    (`TrainState.policy`; with `latest`, the latest actor) against the frozen opponent and the
+    reference policies, each side half the episodes."""
     from jaxswarm.evaluate import matches
 
     algo, env, params = trainer.algo, trainer.env, trainer.params
 
     def evaluate(ts: TrainState, key: chex.PRNGKey) -> dict[str, dict[str, chex.Array]]:
-        learner = (algo.policy, algo.policy_params(ts.algo))
+        learner = (algo.policy, algo.policy_params(ts.algo) if latest else ts.policy)
         rivals = {
             "opponent": (
                 algo.policy,

@@ -51,6 +51,7 @@ TRAIN_ARGS = [
     "--team-size", "2", "--n-obs", "2", "--n-obs-allies", "1",
     "--smfmarl.actor-hidden", "8", "--smfmarl.critic-hidden", "8",
     "--smfmarl.head-width", "4", "--smfmarl.embed-dim", "3", "--opponent-pool", "2",
+    "--policy-average", "0.1",
 ]  # fmt: skip
 
 
@@ -87,6 +88,7 @@ def test_train_writes_a_run_that_resumes_exactly_and_loads_as_a_policy(tmp_path)
             "critic_loss", "env_steps"} <= set(records[0])  # fmt: skip
     final = json.loads((out / "final.json").read_text())
     assert final["env_steps"] == 192 and final["eval_episodes"] == 4
+    assert set(final["eval_latest_actor"]) == set(final["eval"])  # averaged vs latest actor
 
     policy, params = jaxswarm.load_policy(str(out))
     from jaxswarm.env import PursuitEvasion

@@ -68,6 +68,42 @@ def test_opponent_is_frozen_between_replacements(run):
     assert not np.allclose(leaf(live), leaf(frozen))
 
 
+def test_without_averaging_the_runs_policy_is_the_latest_actor(run):
+    trainer, _, states, _ = run
+    for a, b in zip(
+        jax.tree.leaves(states[3].policy), jax.tree.leaves(trainer.algo.policy_params(states[3].algo))
+    ):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+def test_policy_average_is_a_polyak_average_and_can_feed_the_opponents():
+    """One iteration a chunk: after each, policy = (1 - r) previous policy + r latest actor; with
+    average_opponents every replacement copies that average."""
+    rate = 0.3
+    config = dataclasses.replace(
+        TINY, chunk_env_steps=16, policy_average=rate, average_opponents=True
+    )
+    trainer = make_train(config)
+    chunk = jax.jit(trainer.chunk)
+    state = trainer.init(jax.random.key(3))
+    leaves = lambda p: [np.asarray(x) for x in jax.tree.leaves(p)]
+    swapped = 0
+    for _ in range(6):
+        new, _ = chunk(state)
+        latest = leaves(trainer.algo.policy_params(new.algo))
+        for old, now, a in zip(leaves(state.policy), leaves(new.policy), latest):
+            np.testing.assert_allclose(now, (1 - rate) * old + rate * a, rtol=1e-5, atol=1e-7)
+        if int(new.swaps) > int(state.swaps):
+            swapped += 1
+            slot = int(trainer.latest_slot(new.swaps))
+            opponent = jax.tree.map(lambda x: x[slot], new.opponent)
+            for a, b in zip(leaves(opponent), leaves(new.policy)):
+                np.testing.assert_array_equal(a, b)
+        state = new
+    assert swapped >= 1 and int(state.updates) > 0
+    assert not all(np.allclose(a, b) for a, b in zip(latest, leaves(state.policy)))
+
+
 def test_buffer_keeps_the_real_final_state_on_truncation():
     """max_steps 3: the item of the last step has next_state.t == 3 (not the reset state) and
     terminated False, so the learner bootstraps from it."""
@@ -101,6 +137,8 @@ def test_config_round_trip_and_validation():
         TrainConfig(algo="dqn")
     with pytest.raises(ValueError, match="advantage_range"):
         TrainConfig(advantage_range=-1.0)
+    with pytest.raises(ValueError, match="policy_average"):
+        TrainConfig(policy_average=1.5)
     with pytest.raises(ValueError, match="unknown config fields"):
         config_from_dict({"learning_rate": 1.0})
 
