@@ -67,13 +67,18 @@ class TrainConfig:
             copy (default 0: pure self-play, as the paper). Its transitions go into the buffer
             like any other.
         sigma_start, sigma_end: exploration noise, annealed linearly over the run.
+        opponent_noise_max: 0 (default): the frozen opponents explore with the learner's
+            sigma. Above 0: within each snapshot's group of envs, the opponents' noise scale is
+            spread evenly from sigma to this value (1 is about as erratic as uniform random
+            actions), so the learner also meets noisy, unpredictable copies of itself.
         anneal_lr: the algorithm's learning rates fall linearly to 0 over the run's updates
             (its `lr_decay_updates`); off (constant rates) by default, as the paper.
-        policy_average: Polyak rate, per collection-and-learning iteration, of the run's
-            policy (`TrainState.policy`: what evaluation plays, checkpoints keep and
-            `load_policy` returns): policy <- (1 - rate) policy + rate latest actor. 0 (the
-            default, the paper): the run's policy is the latest actor. Collection always uses
-            the latest actor. See docs/design.md ("Averaged policy").
+        policy_average: the run's policy (`TrainState.policy`: what evaluation plays,
+            checkpoints keep and `load_policy` returns) is a Polyak average of the actor whose
+            horizon is this fraction of the run: after every collection-and-learning iteration
+            policy <- (1 - rate) policy + rate latest actor, rate = 1 / (policy_average x the
+            run's iterations), at most 1. 0 (the default, the paper): the latest actor.
+            Collection always uses the latest actor. See docs/design.md ("Averaged policy").
         average_opponents: opponent replacements copy the averaged policy instead of the
             latest actor.
         reward_scale: multiplies the team reward (sum over a camp's agents) before learning.
@@ -108,6 +113,7 @@ class TrainConfig:
     scripted_fraction: float = 0.0
     sigma_start: float = 0.2
     sigma_end: float = 0.05
+    opponent_noise_max: float = 0.0
     anneal_lr: bool = False
     policy_average: float = 0.0
     average_opponents: bool = False
@@ -156,7 +162,10 @@ class TrainConfig:
             ),
             (0.0 <= self.scripted_fraction <= 1.0, "scripted_fraction must be in [0, 1]"),
             (self.sigma_start >= 0 and self.sigma_end >= 0, "sigma_start/end must be >= 0"),
+            (self.opponent_noise_max >= 0, "opponent_noise_max must be >= 0"),
             (0.0 <= self.policy_average <= 1.0, "policy_average must be in [0, 1]"),
+            (self.policy_average > 0 or not self.average_opponents,
+             "average_opponents needs policy_average > 0"),
             (self.reward_scale > 0, "reward_scale must be > 0"),
             (self.chunk_env_steps >= 1, "chunk_env_steps must be >= 1"),
             (
@@ -196,6 +205,14 @@ class TrainConfig:
         warm = math.ceil(self.warmup_env_steps / self.steps_per_iteration)
         iterations = self.num_chunks * self.iterations_per_chunk
         return max(iterations - warm, 0) * self.updates_per_rollout
+
+    @property
+    def policy_average_rate(self) -> float:
+        """Polyak rate per iteration of the averaged policy (0: no averaging)."""
+        if self.policy_average == 0:
+            return 0.0
+        iterations = self.num_chunks * self.iterations_per_chunk
+        return min(1.0, 1.0 / (self.policy_average * iterations))
 
     @property
     def algo_config(self) -> Any:
@@ -319,8 +336,12 @@ def make_train(config: TrainConfig) -> Trainer:
     def opponent_actions(snapshots, obs: chex.Array, key: chex.PRNGKey, sigma) -> chex.Array:
         """Actions f32[E, N, 2] of the opposing camps: snapshot g plays group g of each side
         assignment's envs (one batched actor call per snapshot)."""
-        grouped = obs.reshape((2, pool, half // pool) + obs.shape[1:]).swapaxes(0, 1)
+        group = half // pool
+        grouped = obs.reshape((2, pool, group) + obs.shape[1:]).swapaxes(0, 1)
         keys = jax.random.split(key, pool)
+        if config.opponent_noise_max > 0:  # f32[group, 1, 1]: one scale per env of a group
+            spread = jnp.linspace(0.0, 1.0, group)[:, None, None]
+            sigma = sigma + (config.opponent_noise_max - sigma) * spread
         a = jax.vmap(algo.act, in_axes=(0, 0, 0, None))(snapshots, grouped, keys, sigma)
         return a.swapaxes(0, 1).reshape(obs.shape[:2] + a.shape[-1:])
 
@@ -449,7 +470,7 @@ def make_train(config: TrainConfig) -> Trainer:
         latest = algo.policy_params(algo_state)
         policy = latest
         if config.policy_average > 0:
-            policy = optax.incremental_update(latest, ts.policy, config.policy_average)
+            policy = optax.incremental_update(latest, ts.policy, config.policy_average_rate)
 
         # SELF-PLAY: replace the frozen opponent at a fixed interval
         swap = env_steps - ts.last_swap >= config.selfplay_interval

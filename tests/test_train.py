@@ -3,6 +3,7 @@
 import dataclasses
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -79,10 +80,11 @@ def test_without_averaging_the_runs_policy_is_the_latest_actor(run):
 def test_policy_average_is_a_polyak_average_and_can_feed_the_opponents():
     """One iteration a chunk: after each, policy = (1 - r) previous policy + r latest actor; with
     average_opponents every replacement copies that average."""
-    rate = 0.3
     config = dataclasses.replace(
-        TINY, chunk_env_steps=16, policy_average=rate, average_opponents=True
+        TINY, chunk_env_steps=16, policy_average=0.5, average_opponents=True
     )
+    rate = config.policy_average_rate
+    assert rate == pytest.approx(1 / (0.5 * config.num_chunks))  # one iteration a chunk
     trainer = make_train(config)
     chunk = jax.jit(trainer.chunk)
     state = trainer.init(jax.random.key(3))
@@ -139,6 +141,8 @@ def test_config_round_trip_and_validation():
         TrainConfig(advantage_range=-1.0)
     with pytest.raises(ValueError, match="policy_average"):
         TrainConfig(policy_average=1.5)
+    with pytest.raises(ValueError, match="average_opponents"):
+        TrainConfig(average_opponents=True)
     with pytest.raises(ValueError, match="unknown config fields"):
         config_from_dict({"learning_rate": 1.0})
 
@@ -194,3 +198,31 @@ def test_anneal_lr_decays_over_the_runs_updates(monkeypatch):
     make_train(TINY)
     make_train(dataclasses.replace(TINY, anneal_lr=True))
     assert seen == [0, TINY.num_updates] and TINY.num_updates == 4 * TINY.iterations_per_chunk - 2
+
+
+def test_opponent_noise_spreads_over_each_groups_envs(monkeypatch):
+    """With opponent_noise_max the frozen opponents' noise scale runs from the learner's sigma
+    (first env of a group) to the maximum (last env). A spy algorithm whose action is its noise
+    scale shows the scales in the buffer."""
+    import jaxswarm.train as train_module
+
+    config_cls, build = train_module.ALGORITHMS["smfmarl"]
+
+    def spy(algo_config, *shape):
+        algo = build(algo_config, *shape)
+        act = lambda p, obs, key, sigma: jnp.broadcast_to(sigma, obs.shape[:-1] + (2,)) + 0.0
+        return algo._replace(act=act)
+
+    monkeypatch.setitem(train_module.ALGORITHMS, "smfmarl", (config_cls, spy))
+    config = dataclasses.replace(TINY, opponent_noise_max=1.0, warmup_env_steps=0)
+    trainer = make_train(config)
+    state, _ = jax.jit(trainer.chunk)(trainer.init(jax.random.key(4)))
+    size = config.steps_per_chunk
+    actions = np.asarray(state.buffer.experience.actions[0, :size])  # [t * num_envs + e, n, 2]
+    env = np.arange(size) % config.num_envs
+    blue = slice(config.team_size, None)
+    # envs 0, 1: learner red, opponent blue in a group of 2 (opponent_pool 1)
+    np.testing.assert_array_equal(actions[env == 1][:, blue], 1.0)
+    first = actions[env == 0][:, blue]
+    assert np.all((first > 0) & (first <= config.sigma_start))
+    np.testing.assert_array_equal(actions[env == 0][:, : config.team_size], first)  # learner's

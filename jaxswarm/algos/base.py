@@ -55,7 +55,8 @@ class Algorithm(NamedTuple):
 
     init(key) -> algo_state
     act(policy_params, obs f32[..., N, obs_dim], key, sigma) -> actions f32[..., N, 2] with
-        exploration noise of scale sigma (the learner's and the frozen opponent's alike)
+        exploration noise of scale sigma (the learner's and the frozen opponent's alike; a
+        scalar, or f32[..., 1, 1] for one scale per env)
     update(algo_state, batch: TeamBatch, key) -> (algo_state, metrics dict, priorities f32[B])
     policy(policy_params, obs f32[N, obs_dim], key) -> actions f32[N, 2]: the greedy policy,
         in the same form as the reference policies of `jaxswarm.policies`
