@@ -26,19 +26,26 @@ class Args:
 
 
 def outcomes(env, params, red, blue, keys, learner_team: int) -> dict[str, float]:
-    """Means over episodes, from the learner's side (team `learner_team`)."""
+    """Means over episodes, from the learner's side (team `learner_team`); the "not won" entries
+    are over the episodes the learner did not win."""
     from jaxswarm.rollout import play_episode
+
+    mine = env.team_ids == learner_team
 
     def one(key):
         traj = play_episode(env, params, red, blue, key)
         last = jax.tree.map(lambda x: x[-1], traj.states)
         gone = ~last.alive
         outside = jnp.any(jnp.abs(last.pos) > params.arena_half_size, axis=-1)  # dead stay put
-        return traj.winner, traj.length, last.alive, gone & outside, gone & ~outside
+        # opponents alive at the end beyond radar range of every alive learner UAV
+        dist = jnp.linalg.norm(last.pos[:, None] - last.pos[None], axis=-1)
+        near = (dist < params.radar_range) & (last.alive & mine)[None, :]
+        unseen = last.alive & ~mine & ~jnp.any(near, axis=-1)
+        return traj.winner, traj.length, last.alive, gone & outside, gone & ~outside, unseen
 
-    winner, length, alive, out, caught = jax.jit(jax.vmap(one))(keys)
-    mine = env.team_ids == learner_team
-    mean = lambda x, rows: round(float(jnp.mean(jnp.sum(x[:, rows], -1))), 2)
+    winner, length, alive, out, caught, unseen = jax.jit(jax.vmap(one))(keys)
+    mean = lambda x, rows, eps=slice(None): round(float(jnp.mean(jnp.sum(x[eps][:, rows], -1))), 2)
+    lost = winner != learner_team
     return {
         "wins": int(jnp.sum(winner == learner_team)),
         "losses": int(jnp.sum(winner == 1 - learner_team)),
@@ -47,6 +54,12 @@ def outcomes(env, params, red, blue, keys, learner_team: int) -> dict[str, float
         "alive at the end (learner, opponent)": (mean(alive, mine), mean(alive, ~mine)),
         "caught (learner, opponent)": (mean(caught, mine), mean(caught, ~mine)),
         "left the arena (learner, opponent)": (mean(out, mine), mean(out, ~mine)),
+        "not won: alive at the end (learner, opponent)": (
+            (mean(alive, mine, lost), mean(alive, ~mine, lost)) if lost.any() else None
+        ),
+        "not won: opponents alive out of every learner UAV's radar range": (
+            mean(unseen, ~mine, lost) if lost.any() else None
+        ),
     }
 
 

@@ -164,8 +164,10 @@ class TrainConfig:
             (self.sigma_start >= 0 and self.sigma_end >= 0, "sigma_start/end must be >= 0"),
             (self.opponent_noise_max >= 0, "opponent_noise_max must be >= 0"),
             (0.0 <= self.policy_average <= 1.0, "policy_average must be in [0, 1]"),
-            (self.policy_average > 0 or not self.average_opponents,
-             "average_opponents needs policy_average > 0"),
+            (
+                self.policy_average > 0 or not self.average_opponents,
+                "average_opponents needs policy_average > 0",
+            ),
             (self.reward_scale > 0, "reward_scale must be > 0"),
             (self.chunk_env_steps >= 1, "chunk_env_steps must be >= 1"),
             (

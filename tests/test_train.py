@@ -72,7 +72,8 @@ def test_opponent_is_frozen_between_replacements(run):
 def test_without_averaging_the_runs_policy_is_the_latest_actor(run):
     trainer, _, states, _ = run
     for a, b in zip(
-        jax.tree.leaves(states[3].policy), jax.tree.leaves(trainer.algo.policy_params(states[3].algo))
+        jax.tree.leaves(states[3].policy),
+        jax.tree.leaves(trainer.algo.policy_params(states[3].algo)),
     ):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
