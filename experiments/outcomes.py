@@ -46,6 +46,7 @@ def outcomes(env, params, red, blue, keys, learner_team: int) -> dict[str, float
     winner, length, alive, out, caught, unseen = jax.jit(jax.vmap(one))(keys)
     mean = lambda x, rows, eps=slice(None): round(float(jnp.mean(jnp.sum(x[eps][:, rows], -1))), 2)
     lost = winner != learner_team
+    some_lost = bool(lost.any())
     return {
         "wins": int(jnp.sum(winner == learner_team)),
         "losses": int(jnp.sum(winner == 1 - learner_team)),
@@ -55,10 +56,10 @@ def outcomes(env, params, red, blue, keys, learner_team: int) -> dict[str, float
         "caught (learner, opponent)": (mean(caught, mine), mean(caught, ~mine)),
         "left the arena (learner, opponent)": (mean(out, mine), mean(out, ~mine)),
         "not won: alive at the end (learner, opponent)": (
-            (mean(alive, mine, lost), mean(alive, ~mine, lost)) if lost.any() else None
+            (mean(alive, mine, lost), mean(alive, ~mine, lost)) if some_lost else None
         ),
         "not won: opponents alive out of every learner UAV's radar range": (
-            mean(unseen, ~mine, lost) if lost.any() else None
+            mean(unseen, ~mine, lost) if some_lost else None
         ),
     }
 

@@ -201,20 +201,23 @@ class TrainConfig:
         return max(1, math.ceil(self.total_env_steps / self.steps_per_chunk))
 
     @property
+    def num_iterations(self) -> int:
+        """Collection-and-learning iterations in the whole run."""
+        return self.num_chunks * self.iterations_per_chunk
+
+    @property
     def num_updates(self) -> int:
         """Updates in the whole run: every iteration after the warm-up makes
         updates_per_rollout."""
         warm = math.ceil(self.warmup_env_steps / self.steps_per_iteration)
-        iterations = self.num_chunks * self.iterations_per_chunk
-        return max(iterations - warm, 0) * self.updates_per_rollout
+        return max(self.num_iterations - warm, 0) * self.updates_per_rollout
 
     @property
     def policy_average_rate(self) -> float:
         """Polyak rate per iteration of the averaged policy (0: no averaging)."""
         if self.policy_average == 0:
             return 0.0
-        iterations = self.num_chunks * self.iterations_per_chunk
-        return min(1.0, 1.0 / (self.policy_average * iterations))
+        return min(1.0, 1.0 / (self.policy_average * self.num_iterations))
 
     @property
     def algo_config(self) -> Any:
