@@ -1,6 +1,7 @@
 """How a trained policy wins and loses: for each side assignment against a reference policy,
 win / loss / draw counts, episode length, UAVs alive at the end and how each camp's UAVs were
-lost (caught, or out of the arena).
+lost (caught, or out of the arena), and how many of the catches were trades: the caught UAV
+had its catcher locked in the same step (head-on, each in the other's pursuit cone).
 
     python experiments/outcomes.py runs/train --opponent random --episodes 200
 """
@@ -41,9 +42,12 @@ def outcomes(env, params, red, blue, keys, learner_team: int) -> dict[str, float
         dist = jnp.linalg.norm(last.pos[:, None] - last.pos[None], axis=-1)
         near = (dist < params.radar_range) & (last.alive & mine)[None, :]
         unseen = last.alive & ~mine & ~jnp.any(near, axis=-1)
-        return traj.winner, traj.length, last.alive, gone & outside, gone & ~outside, unseen
+        # caught in a step in which the caught UAV also locked one of its catchers
+        catchers = traj.locks == 2  # [T, catcher, caught]
+        traded = jnp.any(catchers & (jnp.swapaxes(traj.locks, 1, 2) >= 1), axis=(0, 1))
+        return traj.winner, traj.length, last.alive, gone & outside, gone & ~outside, unseen, traded
 
-    winner, length, alive, out, caught, unseen = jax.jit(jax.vmap(one))(keys)
+    winner, length, alive, out, caught, unseen, traded = jax.jit(jax.vmap(one))(keys)
     mean = lambda x, rows, eps=slice(None): round(float(jnp.mean(jnp.sum(x[eps][:, rows], -1))), 2)
     lost = winner != learner_team
     some_lost = bool(lost.any())
@@ -55,6 +59,10 @@ def outcomes(env, params, red, blue, keys, learner_team: int) -> dict[str, float
         "alive at the end (learner, opponent)": (mean(alive, mine), mean(alive, ~mine)),
         "caught (learner, opponent)": (mean(caught, mine), mean(caught, ~mine)),
         "left the arena (learner, opponent)": (mean(out, mine), mean(out, ~mine)),
+        "caught while locking a catcher (learner, opponent)": (
+            mean(traded, mine),
+            mean(traded, ~mine),
+        ),
         "not won: alive at the end (learner, opponent)": (
             (mean(alive, mine, lost), mean(alive, ~mine, lost)) if some_lost else None
         ),

@@ -87,9 +87,12 @@ class TrainConfig:
         final_eval_episodes: episodes per match of the evaluation at the end of the run.
         team_size, max_steps, n_obs, n_obs_allies: the env (team_size UAVs a side, episodes
             of max_steps decision steps; every other constant at EnvParams' defaults).
-        advantage_weight, advantage_range, draw_reward: training-reward options, set on the
-            env (defaults: the paper's rewards; see EnvParams and docs/design.md). Win / loss /
-            draw, and so every evaluation, does not depend on them.
+        advantage_weight, advantage_range, draw_reward, caught_penalty: training-reward
+            options, set on the env (defaults: the paper's rewards; see EnvParams and
+            docs/design.md). `caught_penalty` is eq. 17's reward for being caught or leaving
+            the arena (-5, as catch_reward's +5 is a catch's); more negative makes a UAV value
+            its own survival above a catch. Win / loss / draw, and so every evaluation, does
+            not depend on them.
         seed, num_seeds: seeds `seed .. seed + num_seeds - 1`, run vmapped.
         out: run directory. resume: continue the run in `out` from its last checkpoint.
         smfmarl, mfac: each algorithm's hyper-parameters (only `algo`'s are used).
@@ -128,6 +131,7 @@ class TrainConfig:
     advantage_weight: float = 1.0
     advantage_range: float = 0.0
     draw_reward: float = 0.0
+    caught_penalty: float = -5.0
     seed: int = 0
     num_seeds: int = 1
     out: str = "runs/train"
@@ -180,6 +184,7 @@ class TrainConfig:
             (self.max_steps >= 1, "max_steps must be >= 1"),
             (self.n_obs >= 1 and self.n_obs_allies >= 0, "n_obs must be >= 1, n_obs_allies >= 0"),
             (self.advantage_range >= 0, "advantage_range must be >= 0 (0: the paper's form)"),
+            (self.caught_penalty <= 0, "caught_penalty must be <= 0"),
             (self.num_seeds >= 1, "num_seeds must be >= 1"),
         ]
         check_config("train", checks)
@@ -301,6 +306,7 @@ def make_train(config: TrainConfig) -> Trainer:
         advantage_weight=config.advantage_weight,
         advantage_range=config.advantage_range,
         draw_reward=config.draw_reward,
+        caught_penalty=config.caught_penalty,
     )
     venv = VecEnv(env, config.num_envs)
     _, build = ALGORITHMS[config.algo]

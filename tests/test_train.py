@@ -140,6 +140,8 @@ def test_config_round_trip_and_validation():
         TrainConfig(algo="dqn")
     with pytest.raises(ValueError, match="advantage_range"):
         TrainConfig(advantage_range=-1.0)
+    with pytest.raises(ValueError, match="caught_penalty"):
+        TrainConfig(caught_penalty=1.0)
     with pytest.raises(ValueError, match="policy_average"):
         TrainConfig(policy_average=1.5)
     with pytest.raises(ValueError, match="average_opponents"):
@@ -162,7 +164,7 @@ def test_opponent_pool_keeps_the_initial_policy_and_cycles_the_rest():
 
 
 def test_mfac_trains_on_the_same_trainer_with_the_training_reward_options():
-    """Another algorithm plugs in by name; advantage_weight / draw_reward reach the env."""
+    """Another algorithm plugs in by name; the training-reward options reach the env."""
     from jaxswarm.algos import MFACConfig
 
     config = dataclasses.replace(
@@ -171,11 +173,13 @@ def test_mfac_trains_on_the_same_trainer_with_the_training_reward_options():
         total_env_steps=96,
         advantage_weight=0.0,
         draw_reward=-3.0,
+        caught_penalty=-10.0,
         mfac=MFACConfig(actor_hidden=(8,), critic_hidden=(8,)),
     )
     trainer = make_train(config)
     assert float(trainer.params.advantage_weight) == 0.0
     assert float(trainer.params.draw_reward) == -3.0
+    assert float(trainer.params.caught_penalty) == -10.0
     state = trainer.init(jax.random.key(3))
     after, metrics = jax.jit(trainer.chunk)(state)
     assert int(metrics["updates"]) > 0 and np.isfinite(float(metrics["critic_loss"]))
