@@ -205,7 +205,8 @@ def train(cfg) -> dict:
                     }
                 )
                 f.write(json.dumps(record) + "\n")
-        ckpt.save(c + 1, state, state.policy)
+        if (c + 1) % cfg.checkpoint_every == 0 or c + 1 == cfg.num_chunks:
+            ckpt.save(c + 1, state, state.policy)
         bar.update(cfg.steps_per_chunk * cfg.num_seeds)
         bar.set_postfix(
             win_pursuit=f"{float(np.mean(ev['pursuit']['win_rate'])):.2f}",

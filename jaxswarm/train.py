@@ -83,6 +83,9 @@ class TrainConfig:
             latest actor.
         reward_scale: multiplies the team reward (sum over a camp's agents) before learning.
         chunk_env_steps: env steps per compiled chunk (logging, evaluation, checkpoint).
+        checkpoint_every: chunks between checkpoints (the last chunk is always saved); a
+            checkpoint holds the whole replay buffer, so with a large `buffer_size` writing it
+            every chunk costs compute. `--resume` replays the chunks after the last one.
         eval_episodes: episodes per evaluation match during training (both sides, even).
         final_eval_episodes: episodes per match of the evaluation at the end of the run.
         team_size, max_steps, n_obs, n_obs_allies: the env (team_size UAVs a side, episodes
@@ -122,6 +125,7 @@ class TrainConfig:
     average_opponents: bool = False
     reward_scale: float = 0.1
     chunk_env_steps: int = 50_000
+    checkpoint_every: int = 5
     eval_episodes: int = 64
     final_eval_episodes: int = 200
     team_size: int = 15
@@ -174,6 +178,7 @@ class TrainConfig:
             ),
             (self.reward_scale > 0, "reward_scale must be > 0"),
             (self.chunk_env_steps >= 1, "chunk_env_steps must be >= 1"),
+            (self.checkpoint_every >= 1, "checkpoint_every must be >= 1"),
             (
                 min(self.eval_episodes, self.final_eval_episodes) >= 2
                 and self.eval_episodes % 2 == 0

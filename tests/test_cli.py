@@ -79,15 +79,17 @@ def test_train_writes_a_run_that_resumes_exactly_and_loads_as_a_policy(tmp_path)
     import jaxswarm
 
     out = tmp_path / "run"
-    assert main(["train", *TRAIN_ARGS, "--out", str(out)]) == 0
+    run = [*TRAIN_ARGS, "--total-env-steps", "288", "--checkpoint-every", "2", "--out", str(out)]
+    assert main(["train", *run]) == 0
+    assert sorted(os.listdir(out / "checkpoints")) == ["2", "3"]  # every 2nd chunk, and the last
     for name in ("config.json", "metrics.jsonl", "curves.png", "final.json"):
         assert (out / name).stat().st_size > 0, name
     records = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
-    assert [r["chunk"] for r in records] == [1, 2]
+    assert [r["chunk"] for r in records] == [1, 2, 3]
     assert {"eval_pursuit_win_rate", "eval_random_win_rate", "eval_opponent_win_rate",
             "critic_loss", "env_steps"} <= set(records[0])  # fmt: skip
     final = json.loads((out / "final.json").read_text())
-    assert final["env_steps"] == 192 and final["eval_episodes"] == 4
+    assert final["env_steps"] == 288 and final["eval_episodes"] == 4
     assert set(final["eval_latest_actor"]) == set(final["eval"])  # averaged vs latest actor
 
     policy, params = jaxswarm.load_policy(str(out))
@@ -98,20 +100,20 @@ def test_train_writes_a_run_that_resumes_exactly_and_loads_as_a_policy(tmp_path)
     assert actions.shape == (2, 2) and np.all(np.abs(np.asarray(actions)) <= 1)
 
     # Resume exactly: drop the last checkpoint (as if interrupted while writing it), resume:
-    # chunk 2 is replayed, its stale metrics replaced, and the policy is the same.
+    # chunk 3 is replayed from chunk 2's, its stale metrics replaced, and the policy is the same.
     import shutil
 
-    shutil.rmtree(out / "checkpoints" / "2")
-    assert main(["train", *TRAIN_ARGS, "--out", str(out), "--resume"]) == 0
+    shutil.rmtree(out / "checkpoints" / "3")
+    assert main(["train", *run, "--resume"]) == 0
     _, resumed = jaxswarm.load_policy(str(out))
     for a, b in zip(jax.tree.leaves(params), jax.tree.leaves(resumed)):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)
     lines = (out / "metrics.jsonl").read_text().splitlines()
-    assert [json.loads(line)["chunk"] for line in lines] == [1, 2]
+    assert [json.loads(line)["chunk"] for line in lines] == [1, 2, 3]
 
     # A run directory is never overwritten, and resumes only with its own config.
-    assert main(["train", *TRAIN_ARGS, "--out", str(out)]) == 2
-    changed = [*TRAIN_ARGS, "--out", str(out), "--resume", "--batch-size", "16"]
+    assert main(["train", *run]) == 2
+    changed = [*run, "--resume", "--batch-size", "16"]
     proc = subprocess.run(
         [sys.executable, "-m", "jaxswarm", "train", *changed], capture_output=True, text=True
     )
