@@ -93,8 +93,8 @@ class TrainConfig:
         advantage_weight, advantage_range, draw_reward, caught_penalty: training-reward
             options, set on the env (defaults: the paper's rewards; see EnvParams and
             docs/design.md). `caught_penalty` is eq. 17's reward for being caught or leaving
-            the arena (-5, as catch_reward's +5 is a catch's); more negative makes a UAV value
-            its own survival above a catch. Win / loss / draw, and so every evaluation, does
+            the arena (-5, the negative of a catch's +5); more negative makes a UAV value its
+            own survival above a catch. Win / loss / draw, and so every evaluation, does
             not depend on them.
         seed, num_seeds: seeds `seed .. seed + num_seeds - 1`, run vmapped.
         out: run directory. resume: continue the run in `out` from its last checkpoint.
