@@ -126,7 +126,8 @@ def _seed_slice(tree, i: int) -> dict:
 
 def train(cfg) -> dict:
     """Runs (or resumes) a training job in cfg.out: progress bar, metrics.jsonl written as it
-    goes, a checkpoint per chunk, final.json (200-episode evaluation) and curves.png."""
+    goes, checkpoints every `checkpoint_every` chunks, final.json (200-episode evaluation) and
+    curves.png."""
     import jax
     import numpy as np
     from tqdm import tqdm
@@ -134,7 +135,13 @@ def train(cfg) -> dict:
     from jaxswarm.checkpoint import Checkpointer
     from jaxswarm.plots import plot_curves
     from jaxswarm.replay import buffer_bytes
-    from jaxswarm.train import config_from_dict, config_to_dict, make_evaluate, make_train
+    from jaxswarm.train import (
+        config_from_dict,
+        config_to_dict,
+        make_evaluate,
+        make_train,
+        select_best,
+    )
 
     out = cfg.out
     config_path = os.path.join(out, "config.json")
@@ -161,6 +168,7 @@ def train(cfg) -> dict:
     init = jax.jit(jax.vmap(trainer.init))
     chunk = jax.jit(jax.vmap(trainer.chunk))
     evaluate = jax.jit(jax.vmap(make_evaluate(trainer, cfg.eval_episodes)))
+    select = jax.jit(jax.vmap(select_best, in_axes=(0, 0, None)))
     state = init(keys)
     ckpt = Checkpointer(out, keep=2)
     start = 0
@@ -190,9 +198,10 @@ def train(cfg) -> dict:
         state, metrics = chunk(state)
         metrics = jax.device_get(metrics)
         t_chunk = time.perf_counter() - t0
-        ev = jax.device_get(
-            evaluate(state, jax.random.split(jax.random.fold_in(eval_key, c), cfg.num_seeds))
-        )
+        ev = evaluate(state, jax.random.split(jax.random.fold_in(eval_key, c), cfg.num_seeds))
+        if cfg.select_best:
+            state = select(state, ev, c + 1)
+        ev = jax.device_get(ev)
         with open(metrics_path, "a") as f:
             for i, seed in enumerate(seeds):
                 record = {"chunk": c + 1, "seed": int(seed), "train_seconds": t_chunk}
@@ -204,9 +213,11 @@ def train(cfg) -> dict:
                         for k, v in res.items()
                     }
                 )
+                if cfg.select_best:
+                    record["best_chunk"] = int(np.asarray(state.best_chunk)[i])
                 f.write(json.dumps(record) + "\n")
         if (c + 1) % cfg.checkpoint_every == 0 or c + 1 == cfg.num_chunks:
-            ckpt.save(c + 1, state, state.policy)
+            ckpt.save(c + 1, state, state.best if cfg.select_best else state.policy)
         bar.update(cfg.steps_per_chunk * cfg.num_seeds)
         bar.set_postfix(
             win_pursuit=f"{float(np.mean(ev['pursuit']['win_rate'])):.2f}",
@@ -217,28 +228,43 @@ def train(cfg) -> dict:
     ckpt.wait()
     elapsed = time.perf_counter() - t_start
     final_keys = jax.random.split(jax.random.key(cfg.seed + 20_000), cfg.num_seeds)
-    final_eval = jax.jit(jax.vmap(make_evaluate(trainer, cfg.final_eval_episodes)))
-    ev = jax.device_get(final_eval(state, final_keys))
+
+    def final_eval(which: str) -> dict:
+        run = jax.jit(jax.vmap(make_evaluate(trainer, cfg.final_eval_episodes, which)))
+        return _jsonable(jax.device_get(run(state, final_keys)))
+
+    ev = final_eval("best" if cfg.select_best else "policy")
     final = {
         "env_steps": int(np.asarray(state.env_steps)[0]),
         "updates": int(np.asarray(state.updates)[0]),
         "seconds_this_session": elapsed,
         "eval_episodes": cfg.final_eval_episodes,
         "seeds": [int(s) for s in seeds],
-        "eval": _jsonable(ev),
+        "eval": ev,
     }
-    if cfg.policy_average > 0:  # what averaging changed: the latest actor on the same episodes
-        latest_eval = jax.jit(jax.vmap(make_evaluate(trainer, cfg.final_eval_episodes, True)))
-        final["eval_latest_actor"] = _jsonable(jax.device_get(latest_eval(state, final_keys)))
+    # what selection and averaging changed: the other policies, on the same episodes
+    if cfg.select_best:
+        final["best_chunk"] = np.asarray(state.best_chunk).tolist()
+        final["best_score"] = np.asarray(state.best_score).tolist()
+        final["eval_last_policy"] = final_eval("policy")
+    if cfg.policy_average > 0:
+        final["eval_latest_actor"] = final_eval("latest")
     _write_json(os.path.join(out, "final.json"), final)
     plot_curves(metrics_path, os.path.join(out, "curves.png"))
     ckpt.close()
+    if cfg.select_best:
+        chunks = ", ".join(str(c) for c in np.atleast_1d(final["best_chunk"]))
+        print(f"selected policy (select_best): the policy after chunk {chunks}")
     for name in ("random", "pursuit", "opponent"):
         rates = ", ".join(f"{r:.2f}" for r in np.atleast_1d(ev[name]["win_rate"]))
         print(f"final win rate vs {name} ({cfg.final_eval_episodes} episodes, both sides): {rates}")
-        if "eval_latest_actor" in final:
-            latest = np.atleast_1d(final["eval_latest_actor"][name]["win_rate"])
-            print("  the latest actor instead: " + ", ".join(f"{r:.2f}" for r in latest))
+        for other, what in (
+            ("eval_last_policy", "the last chunk's policy instead"),
+            ("eval_latest_actor", "the latest actor instead"),
+        ):
+            if other in final:
+                rates = np.atleast_1d(final[other][name]["win_rate"])
+                print(f"  {what}: " + ", ".join(f"{r:.2f}" for r in rates))
     print(
         f"run directory: {out} (config.json, metrics.jsonl, curves.png, final.json, checkpoints/)"
     )

@@ -81,6 +81,12 @@ class TrainConfig:
             Collection always uses the latest actor. See docs/design.md ("Averaged policy").
         average_opponents: opponent replacements copy the averaged policy instead of the
             latest actor.
+        select_best: the run's output policy (the checkpoints' "policy" item, what
+            `load_policy` returns and the final evaluation plays) is the policy of the chunk
+            whose evaluation against the reference policies scored best (mean of the `random`
+            and `pursuit` win rates over its `eval_episodes`; later chunks win ties) instead of
+            the last one. The final evaluation also plays the last policy on the same episodes.
+            Off by default. See docs/design.md ("Selected policy").
         reward_scale: multiplies the team reward (sum over a camp's agents) before learning.
         chunk_env_steps: env steps per compiled chunk (logging, evaluation, checkpoint).
         checkpoint_every: chunks between checkpoints (the last chunk is always saved); a
@@ -123,6 +129,7 @@ class TrainConfig:
     anneal_lr: bool = False
     policy_average: float = 0.0
     average_opponents: bool = False
+    select_best: bool = False
     reward_scale: float = 0.1
     chunk_env_steps: int = 50_000
     checkpoint_every: int = 5
@@ -257,6 +264,9 @@ class TrainState:
     updates: chex.Array  # i32[]
     last_swap: chex.Array  # i32[] env step of the last opponent replacement
     swaps: chex.Array  # i32[] replacements so far
+    best: Any  # policy params of the best-evaluated chunk so far (select_best)
+    best_score: chex.Array  # f32[] its evaluation score (-1 before the first evaluation)
+    best_chunk: chex.Array  # i32[] its chunk, counted from 1 (0 before the first)
 
 
 class Trainer(NamedTuple):
@@ -391,6 +401,9 @@ def make_train(config: TrainConfig) -> Trainer:
             updates=zero,
             last_swap=zero,
             swaps=zero,
+            best=policy,
+            best_score=jnp.array(-1.0, jnp.float32),
+            best_chunk=zero,
         )
 
     def sample_batch(buffer, key, beta):
@@ -499,18 +512,18 @@ def make_train(config: TrainConfig) -> Trainer:
         last_swap = jnp.where(swap, env_steps, ts.last_swap)
         swaps = ts.swaps + swap.astype(jnp.int32)
 
-        ts = TrainState(
-            algo_state,
-            policy,
-            opponent,
-            buffer,
-            env_state,
-            obs,
-            key,
-            env_steps,
-            updates,
-            last_swap,
-            swaps,
+        ts = ts.replace(
+            algo=algo_state,
+            policy=policy,
+            opponent=opponent,
+            buffer=buffer,
+            env_state=env_state,
+            obs=obs,
+            key=key,
+            env_steps=env_steps,
+            updates=updates,
+            last_swap=last_swap,
+            swaps=swaps,
         )
         metrics = dict(metrics, **stats, learning=ready.astype(jnp.float32), sigma=sigma)
         return ts, metrics
@@ -551,16 +564,38 @@ def config_from_dict(data: dict[str, Any]) -> TrainConfig:
     return TrainConfig(**data)
 
 
-def make_evaluate(trainer: Trainer, num_episodes: int, latest: bool = False):
-    """evaluate(state, key) -> {opponent: match counts}: the run's greedy policy
-    (`TrainState.policy`; with `latest`, the latest actor) against the frozen opponent and the
-    reference policies, each side half the episodes."""
+SELECTION_RIVALS = ("random", "pursuit")
+
+
+def select_best(ts: TrainState, ev: dict[str, dict[str, chex.Array]], chunk) -> TrainState:
+    """`ts` with `best` replaced by the run's policy when this chunk's evaluation `ev` (from
+    `make_evaluate`) scores at least as well as the best so far: the score is the mean win rate
+    against the reference policies (SELECTION_RIVALS), so later chunks win ties."""
+    score = jnp.mean(jnp.stack([ev[name]["win_rate"] for name in SELECTION_RIVALS]))
+    better = score >= ts.best_score
+    return ts.replace(
+        best=jax.tree.map(lambda new, old: jnp.where(better, new, old), ts.policy, ts.best),
+        best_score=jnp.where(better, score, ts.best_score).astype(jnp.float32),
+        best_chunk=jnp.where(better, chunk, ts.best_chunk).astype(jnp.int32),
+    )
+
+
+def make_evaluate(trainer: Trainer, num_episodes: int, which: str = "policy"):
+    """evaluate(state, key) -> {opponent: match counts}: a greedy policy of the run against the
+    frozen opponent and the reference policies, each side half the episodes. `which`: "policy"
+    (`TrainState.policy`: the latest actor, or its average), "latest" (the latest actor) or
+    "best" (`TrainState.best`, see `select_best`)."""
     from jaxswarm.evaluate import matches
 
     algo, env, params = trainer.algo, trainer.env, trainer.params
+    pick = {
+        "policy": lambda ts: ts.policy,
+        "latest": lambda ts: algo.policy_params(ts.algo),
+        "best": lambda ts: ts.best,
+    }[which]
 
     def evaluate(ts: TrainState, key: chex.PRNGKey) -> dict[str, dict[str, chex.Array]]:
-        learner = (algo.policy, algo.policy_params(ts.algo) if latest else ts.policy)
+        learner = (algo.policy, pick(ts))
         rivals = {
             "opponent": (
                 algo.policy,

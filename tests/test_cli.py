@@ -51,7 +51,7 @@ TRAIN_ARGS = [
     "--team-size", "2", "--n-obs", "2", "--n-obs-allies", "1",
     "--smfmarl.actor-hidden", "8", "--smfmarl.critic-hidden", "8",
     "--smfmarl.head-width", "4", "--smfmarl.embed-dim", "3", "--opponent-pool", "2",
-    "--policy-average", "0.1",
+    "--policy-average", "0.1", "--select-best",
 ]  # fmt: skip
 
 
@@ -91,6 +91,13 @@ def test_train_writes_a_run_that_resumes_exactly_and_loads_as_a_policy(tmp_path)
     final = json.loads((out / "final.json").read_text())
     assert final["env_steps"] == 288 and final["eval_episodes"] == 4
     assert set(final["eval_latest_actor"]) == set(final["eval"])  # averaged vs latest actor
+    # select_best: the output policy is the last chunk with the best mean reference win rate
+    scores = [(r["eval_random_win_rate"] + r["eval_pursuit_win_rate"]) / 2 for r in records]
+    running = [max(i for i in range(c + 1) if scores[i] == max(scores[: c + 1])) + 1
+               for c in range(3)]  # fmt: skip
+    assert [r["best_chunk"] for r in records] == running
+    assert final["best_chunk"] == [running[-1]] and np.isclose(final["best_score"][0], max(scores))
+    assert set(final["eval_last_policy"]) == set(final["eval"])
 
     policy, params = jaxswarm.load_policy(str(out))
     from jaxswarm.env import PursuitEvasion

@@ -78,6 +78,25 @@ def test_without_averaging_the_runs_policy_is_the_latest_actor(run):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
+def test_select_best_keeps_the_best_evaluated_policy_and_later_ties(run):
+    from jaxswarm.train import select_best
+
+    trainer, _, states, _ = run
+    first, later = states[1], states[3]  # different policies
+    rates = lambda r, p: {"random": {"win_rate": r}, "pursuit": {"win_rate": p}}
+    kernel = lambda params: np.asarray(params["mlp"]["layers"][0]["kernel"].value)
+    assert int(states[0].best_chunk) == 0 and float(states[0].best_score) == -1.0
+    ts = select_best(first, rates(0.5, 0.7), 1)  # the first evaluation is always kept
+    assert int(ts.best_chunk) == 1 and np.isclose(float(ts.best_score), 0.6)
+    kept = dict(best=ts.best, best_score=ts.best_score, best_chunk=ts.best_chunk)
+    worse = select_best(later.replace(**kept), rates(0.9, 0.2), 2)
+    assert int(worse.best_chunk) == 1 and np.array_equal(kernel(worse.best), kernel(first.policy))
+    tie = select_best(worse, rates(0.2, 1.0), 3)  # the same mean: the later policy
+    assert int(tie.best_chunk) == 3 and np.array_equal(kernel(tie.best), kernel(later.policy))
+    assert not np.array_equal(kernel(first.policy), kernel(later.policy))
+    assert np.array_equal(kernel(tie.policy), kernel(later.policy))  # the run's policy untouched
+
+
 def test_policy_average_is_a_polyak_average_and_can_feed_the_opponents():
     """One iteration a chunk: after each, policy = (1 - r) previous policy + r latest actor; with
     average_opponents every replacement copies that average."""
