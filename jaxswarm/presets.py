@@ -9,7 +9,9 @@
   critics with target smoothing, γ = 0.95, the radar range in the advantage reward's last
   factor, a pool of 4 frozen opponents keeping the initial policy; SMFMARL with the agent-view
   coalition value (K = 2) with agent i's own term only (`member_weight 0`). Evaluation during
-  training plays 32 episodes per opponent a chunk (the final evaluation stays at 200).
+  training plays 32 episodes per opponent a chunk (the final evaluation stays at 200), and the
+  run's output policy is the best-evaluated chunk's (`select_best`; the final evaluation also
+  plays the last chunk's policy).
 
 Every field can still be overridden on the command line, after the preset is applied.
 """
@@ -37,6 +39,7 @@ def tuned() -> TrainConfig:
         opponent_pool=4,
         keep_initial_opponent=True,
         eval_episodes=32,
+        select_best=True,
         smfmarl=SMFMARLConfig(
             critic_view="agent", num_coalitions=2, member_weight=0.0, **_NETWORKS
         ),
