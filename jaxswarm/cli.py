@@ -168,7 +168,15 @@ def train(cfg) -> dict:
     init = jax.jit(jax.vmap(trainer.init))
     chunk = jax.jit(jax.vmap(trainer.chunk))
     evaluate = jax.jit(jax.vmap(make_evaluate(trainer, cfg.eval_episodes)))
-    select = jax.jit(jax.vmap(select_best, in_axes=(0, 0, None)))
+    # only the selection's own fields come back: the rest of the state (the replay buffer) is
+    # not copied every chunk
+    fields = ("best", "best_score", "best_chunk")
+    select = jax.jit(
+        jax.vmap(
+            lambda ts, ev, c: {k: getattr(select_best(ts, ev, c), k) for k in fields},
+            in_axes=(0, 0, None),
+        )
+    )
     state = init(keys)
     ckpt = Checkpointer(out, keep=2)
     start = 0
@@ -200,7 +208,7 @@ def train(cfg) -> dict:
         t_chunk = time.perf_counter() - t0
         ev = evaluate(state, jax.random.split(jax.random.fold_in(eval_key, c), cfg.num_seeds))
         if cfg.select_best:
-            state = select(state, ev, c + 1)
+            state = state.replace(**select(state, ev, c + 1))
         ev = jax.device_get(ev)
         with open(metrics_path, "a") as f:
             for i, seed in enumerate(seeds):
@@ -228,12 +236,12 @@ def train(cfg) -> dict:
     ckpt.wait()
     elapsed = time.perf_counter() - t_start
     final_keys = jax.random.split(jax.random.key(cfg.seed + 20_000), cfg.num_seeds)
+    final_eval = jax.jit(jax.vmap(make_evaluate(trainer, cfg.final_eval_episodes)))
 
-    def final_eval(which: str) -> dict:
-        run = jax.jit(jax.vmap(make_evaluate(trainer, cfg.final_eval_episodes, which)))
-        return _jsonable(jax.device_get(run(state, final_keys)))
+    def score(policy) -> dict:  # one compiled program for every policy of the run
+        return _jsonable(jax.device_get(final_eval(state.replace(policy=policy), final_keys)))
 
-    ev = final_eval("best" if cfg.select_best else "policy")
+    ev = score(state.best if cfg.select_best else state.policy)
     final = {
         "env_steps": int(np.asarray(state.env_steps)[0]),
         "updates": int(np.asarray(state.updates)[0]),
@@ -246,9 +254,9 @@ def train(cfg) -> dict:
     if cfg.select_best:
         final["best_chunk"] = np.asarray(state.best_chunk).tolist()
         final["best_score"] = np.asarray(state.best_score).tolist()
-        final["eval_last_policy"] = final_eval("policy")
+        final["eval_last_policy"] = score(state.policy)
     if cfg.policy_average > 0:
-        final["eval_latest_actor"] = final_eval("latest")
+        final["eval_latest_actor"] = score(trainer.algo.policy_params(state.algo))
     _write_json(os.path.join(out, "final.json"), final)
     plot_curves(metrics_path, os.path.join(out, "curves.png"))
     ckpt.close()

@@ -580,22 +580,17 @@ def select_best(ts: TrainState, ev: dict[str, dict[str, chex.Array]], chunk) -> 
     )
 
 
-def make_evaluate(trainer: Trainer, num_episodes: int, which: str = "policy"):
-    """evaluate(state, key) -> {opponent: match counts}: a greedy policy of the run against the
-    frozen opponent and the reference policies, each side half the episodes. `which`: "policy"
-    (`TrainState.policy`: the latest actor, or its average), "latest" (the latest actor) or
-    "best" (`TrainState.best`, see `select_best`)."""
+def make_evaluate(trainer: Trainer, num_episodes: int):
+    """evaluate(state, key) -> {opponent: match counts}: the run's greedy policy
+    (`TrainState.policy`) against the frozen opponent and the reference policies, each side half
+    the episodes. To score another policy of the run (the latest actor, `TrainState.best`) with
+    the same compiled program, pass `state.replace(policy=...)`."""
     from jaxswarm.evaluate import matches
 
     algo, env, params = trainer.algo, trainer.env, trainer.params
-    pick = {
-        "policy": lambda ts: ts.policy,
-        "latest": lambda ts: algo.policy_params(ts.algo),
-        "best": lambda ts: ts.best,
-    }[which]
 
     def evaluate(ts: TrainState, key: chex.PRNGKey) -> dict[str, dict[str, chex.Array]]:
-        learner = (algo.policy, pick(ts))
+        learner = (algo.policy, ts.policy)
         rivals = {
             "opponent": (
                 algo.policy,
