@@ -87,6 +87,11 @@ class TrainConfig:
             and `pursuit` win rates over its `eval_episodes`; later chunks win ties) instead of
             the last one. The final evaluation also plays the last policy on the same episodes.
             Off by default. See docs/design.md ("Selected policy").
+        exploring_starts: the fraction of training episodes (drawn per episode) that start
+            scattered: every UAV at a uniform position in 0.9 x the arena and a uniform heading
+            (EnvParams.spawn_scatter) instead of the two facing formations, so that the
+            policy also meets the arena edge and empty radar in training. 0 (the default, the
+            paper): every episode starts in formation. Evaluation always does.
         reward_scale: multiplies the team reward (sum over a camp's agents) before learning.
         chunk_env_steps: env steps per compiled chunk (logging, evaluation, checkpoint).
         checkpoint_every: chunks between checkpoints (the last chunk is always saved); a
@@ -130,6 +135,7 @@ class TrainConfig:
     policy_average: float = 0.0
     average_opponents: bool = False
     select_best: bool = False
+    exploring_starts: float = 0.0
     reward_scale: float = 0.1
     chunk_env_steps: int = 50_000
     checkpoint_every: int = 5
@@ -183,6 +189,7 @@ class TrainConfig:
                 self.policy_average > 0 or not self.average_opponents,
                 "average_opponents needs policy_average > 0",
             ),
+            (0.0 <= self.exploring_starts <= 1.0, "exploring_starts must be in [0, 1]"),
             (self.reward_scale > 0, "reward_scale must be > 0"),
             (self.chunk_env_steps >= 1, "chunk_env_steps must be >= 1"),
             (self.checkpoint_every >= 1, "checkpoint_every must be >= 1"),
@@ -323,6 +330,8 @@ def make_train(config: TrainConfig) -> Trainer:
         draw_reward=config.draw_reward,
         caught_penalty=config.caught_penalty,
     )
+    # training episodes may start scattered; evaluation (Trainer.params) plays the paper's game
+    train_params = params.replace(spawn_scatter=config.exploring_starts)
     venv = VecEnv(env, config.num_envs)
     _, build = ALGORITHMS[config.algo]
     algo_config = config.algo_config
@@ -379,7 +388,7 @@ def make_train(config: TrainConfig) -> Trainer:
     def init(key: chex.PRNGKey) -> TrainState:
         key_algo, key_env, key_run = jax.random.split(key, 3)
         algo_state = algo.init(key_algo)
-        obs, env_state = venv.reset(key_env, params)
+        obs, env_state = venv.reset(key_env, train_params)
         example = Item(
             state=jax.tree.map(lambda x: x[0], env_state),
             actions=jnp.zeros((env.n_agents, 2)),
@@ -439,7 +448,7 @@ def make_train(config: TrainConfig) -> Trainer:
                 a_opponent = jnp.where(scripted[:, None, None], a_scripted, a_opponent)
             actions = unsides(a_learner, a_opponent)
             next_obs, next_state, reward, done, info = venv.step(
-                key_env, env_state, actions, params
+                key_env, env_state, actions, train_params
             )
             item = Item(
                 state=env_state,

@@ -165,6 +165,8 @@ def test_config_round_trip_and_validation():
         TrainConfig(policy_average=1.5)
     with pytest.raises(ValueError, match="average_opponents"):
         TrainConfig(average_opponents=True)
+    with pytest.raises(ValueError, match="exploring_starts"):
+        TrainConfig(exploring_starts=1.5)
     with pytest.raises(ValueError, match="unknown config fields"):
         config_from_dict({"learning_rate": 1.0})
 
@@ -183,7 +185,8 @@ def test_opponent_pool_keeps_the_initial_policy_and_cycles_the_rest():
 
 
 def test_mfac_trains_on_the_same_trainer_with_the_training_reward_options():
-    """Another algorithm plugs in by name; the training-reward options reach the env."""
+    """Another algorithm plugs in by name; the training-reward options reach the env, and
+    exploring starts reach the training envs only (evaluation plays the formation game)."""
     from jaxswarm.algos import MFACConfig
 
     config = dataclasses.replace(
@@ -193,13 +196,17 @@ def test_mfac_trains_on_the_same_trainer_with_the_training_reward_options():
         advantage_weight=0.0,
         draw_reward=-3.0,
         caught_penalty=-10.0,
+        exploring_starts=1.0,
         mfac=MFACConfig(actor_hidden=(8,), critic_hidden=(8,)),
     )
     trainer = make_train(config)
     assert float(trainer.params.advantage_weight) == 0.0
     assert float(trainer.params.draw_reward) == -3.0
     assert float(trainer.params.caught_penalty) == -10.0
+    assert float(trainer.params.spawn_scatter) == 0.0
     state = trainer.init(jax.random.key(3))
+    red_heading = np.asarray(state.env_state.heading[:, :2])
+    assert np.abs(red_heading).max() > 0.5  # scattered: not the formation's 0 +- 0.2
     after, metrics = jax.jit(trainer.chunk)(state)
     assert int(metrics["updates"]) > 0 and np.isfinite(float(metrics["critic_loss"]))
     leaf = lambda s: np.asarray(s.algo.actor["mlp"]["layers"][0]["kernel"].value)

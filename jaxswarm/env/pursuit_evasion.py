@@ -6,12 +6,14 @@ import math
 from typing import Any, NamedTuple
 
 import chex
+import jax
 import jax.numpy as jnp
 import numpy as np
 
 from jaxswarm.env import engagement, geometry, kinematics, observation, rewards
 from jaxswarm.env.types import EnvParams, EnvState
 
+SCATTER_EXTENT = 0.9  # scattered starts fill this fraction of the arena half-size
 GLOBAL_DIM = 7  # per UAV in `global_state`: [x/L, y/L, sin ψ, cos ψ, v/v_max, φ/φ_max, alive]
 
 
@@ -75,7 +77,8 @@ class PursuitEvasion:
 
     # ------------------------------------------------------------------ reset
     def reset(self, key: chex.PRNGKey, params: EnvParams) -> tuple[chex.Array, EnvState]:
-        """Both camps in jittered formations `spawn_separation` apart, facing each other.
+        """Both camps in jittered formations `spawn_separation` apart, facing each other (or,
+        with probability `spawn_scatter`, every UAV at a uniform position and heading).
 
         Returns:
             (obs f32[n, obs_dim], state).
@@ -84,12 +87,33 @@ class PursuitEvasion:
         return self.observe(state, params), state
 
     def reset_state(self, key: chex.PRNGKey, params: EnvParams) -> EnvState:
-        """The state `reset` starts from, without computing its observation."""
+        """The state `reset` starts from, without computing its observation.
+
+        With probability `params.spawn_scatter` (one draw per episode; default 0) the episode
+        starts scattered instead: every UAV at a uniform position in the square of
+        SCATTER_EXTENT x the arena half-size (spawn_separation without an arena) about the
+        centre, with a uniform heading. A training option (exploring starts): every UAV then
+        meets the arena edge, empty radar and attacks from any side. The formation start's
+        random stream does not depend on it.
+        """
         base_pos, base_heading = self._formation(params)
         halves = engagement.random_halves(key, 3 * self.n_agents)
         jitter = (2.0 / 2**engagement.RANDOM_BITS) * halves.reshape(self.n_agents, 3) - 1.0
         pos = base_pos + params.spawn_jitter * jitter[:, :2]
         heading = kinematics.wrap_angle(base_heading + params.spawn_heading_jitter * jitter[:, 2])
+        key_draw, key_pos, key_heading = jax.random.split(jax.random.fold_in(key, 1), 3)
+        scatter = jax.random.uniform(key_draw) < params.spawn_scatter
+        extent = SCATTER_EXTENT * observation.position_scale(params)
+        pos = jnp.where(
+            scatter,
+            jax.random.uniform(key_pos, pos.shape, minval=-extent, maxval=extent),
+            pos,
+        )
+        heading = jnp.where(
+            scatter,
+            jax.random.uniform(key_heading, heading.shape, minval=-jnp.pi, maxval=jnp.pi),
+            heading,
+        )
         return EnvState(
             pos=pos,
             heading=heading,

@@ -59,6 +59,7 @@ class EnvParams:
     spawn_spacing: float = 60.0
     spawn_jitter: float = 15.0
     spawn_heading_jitter: float = 0.2
+    spawn_scatter: float = 0.0
     catch_reward: float = 5.0
     lock_reward: float = 0.2
     idle_penalty: float = -0.05
@@ -84,6 +85,7 @@ _NON_NEGATIVE = (
     "spawn_spacing",
     "spawn_jitter",
     "spawn_heading_jitter",
+    "spawn_scatter",
     "advantage_range",
 )
 
@@ -111,6 +113,7 @@ def validate_params(params: EnvParams) -> EnvParams:
         (v["catch_range"] < v["radar_range"], "catch_range < radar_range"),
         ((v["catch_angle"] > 0) & (v["catch_angle"] <= math.pi), "0 < catch_angle <= pi"),
         (v["roll_max"] < math.pi / 2, "roll_max < pi/2"),
+        (v["spawn_scatter"] <= 1, "spawn_scatter <= 1"),
     ]
     for ok, rule in checks:
         if not bool(jnp.all(ok)):

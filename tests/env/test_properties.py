@@ -189,6 +189,26 @@ def test_reset_formation_faces_off():
     assert np.all(np.abs(np.asarray(s.pos)) < p.arena_half_size)
 
 
+def test_scattered_reset_fills_the_arena_and_leaves_the_formation_stream_alone():
+    p = EnvParams()
+    env = PursuitEvasion()
+    keys = jax.random.split(jax.random.key(1), 400)
+    reset = jax.jit(jax.vmap(env.reset_state, in_axes=(0, None)))
+    formation, mixed = reset(keys, p), reset(keys, p.replace(spawn_scatter=0.5))
+    moved = np.any(np.asarray(formation.pos != mixed.pos), axis=(1, 2))
+    # binomial(400, 0.5): 160..240 holds with probability > 1 - 1e-4
+    assert 160 <= moved.sum() <= 240
+    # the episodes that start in formation are exactly the formation starts
+    np.testing.assert_array_equal(mixed.pos[~moved], formation.pos[~moved])
+    np.testing.assert_array_equal(mixed.heading[~moved], formation.heading[~moved])
+    pos, heading = np.asarray(mixed.pos[moved]), np.asarray(mixed.heading[moved])
+    assert np.abs(pos).max() <= 0.9 * p.arena_half_size
+    assert np.abs(pos).max() > 0.8 * p.arena_half_size  # the whole square, not a formation
+    counts = np.histogram(heading[:, :15], bins=4, range=(-np.pi, np.pi))[0]
+    assert counts.min() > 0.2 * counts.sum()  # red faces every way, not just +x
+    assert bool(jnp.all(mixed.alive)) and int(jnp.max(mixed.t)) == 0
+
+
 @pytest.mark.parametrize(
     "bad,match",
     [
@@ -197,6 +217,8 @@ def test_reset_formation_faces_off():
         (dict(speed_init=30.0), "speed_min <= speed_init"),
         (dict(noise_pos_std=-1.0), "noise_pos_std must be >= 0"),
         (dict(substeps=0), "substeps"),
+        (dict(spawn_scatter=1.5), "spawn_scatter <= 1"),
+        (dict(spawn_scatter=-0.1), "spawn_scatter must be >= 0"),
     ],
 )
 def test_validate_params_rejects_bad_values(bad, match):
