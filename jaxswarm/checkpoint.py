@@ -3,7 +3,7 @@
 This is the only module that imports orbax. A run directory holds `checkpoints/<step>/` with
 two items: "state" (every array of the `TrainState`: parameters, optimiser, replay buffer,
 opponent, env states, keys, counters, so a resumed run continues exactly) and "policy" (the
-run's output policy parameters: `TrainState.policy`, or `TrainState.best` with
+run's output policy parameters: `TrainState.policy`, or `train.best_policy` with
 `select_best`; all that `jaxswarm.load_policy` reads).
 """
 

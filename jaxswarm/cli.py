@@ -136,9 +136,11 @@ def train(cfg) -> dict:
     from jaxswarm.plots import plot_curves
     from jaxswarm.replay import buffer_bytes
     from jaxswarm.train import (
+        best_policy,
         config_from_dict,
         config_to_dict,
         make_evaluate,
+        make_reselect,
         make_train,
         select_best,
     )
@@ -177,6 +179,10 @@ def train(cfg) -> dict:
             in_axes=(0, 0, None),
         )
     )
+    reselect = jax.jit(jax.vmap(make_reselect(trainer, cfg.select_episodes)))
+    reselect_keys = jax.random.split(jax.random.key(cfg.seed + 30_000), cfg.num_seeds)
+    reselect_scores = None
+    output = jax.vmap(best_policy) if cfg.select_best else (lambda ts: ts.policy)
     state = init(keys)
     ckpt = Checkpointer(out, keep=2)
     start = 0
@@ -209,6 +215,9 @@ def train(cfg) -> dict:
         ev = evaluate(state, jax.random.split(jax.random.fold_in(eval_key, c), cfg.num_seeds))
         if cfg.select_best:
             state = state.replace(**select(state, ev, c + 1))
+            if cfg.select_candidates > 1 and c + 1 == cfg.num_chunks:
+                # before the last checkpoint, so that it holds the re-selected policy
+                state, reselect_scores = reselect(state, reselect_keys)
         ev = jax.device_get(ev)
         with open(metrics_path, "a") as f:
             for i, seed in enumerate(seeds):
@@ -222,10 +231,10 @@ def train(cfg) -> dict:
                     }
                 )
                 if cfg.select_best:
-                    record["best_chunk"] = int(np.asarray(state.best_chunk)[i])
+                    record["best_chunk"] = int(np.asarray(state.best_chunk)[i, 0])
                 f.write(json.dumps(record) + "\n")
         if (c + 1) % cfg.checkpoint_every == 0 or c + 1 == cfg.num_chunks:
-            ckpt.save(c + 1, state, state.best if cfg.select_best else state.policy)
+            ckpt.save(c + 1, state, output(state))
         bar.update(cfg.steps_per_chunk * cfg.num_seeds)
         bar.set_postfix(
             win_pursuit=f"{float(np.mean(ev['pursuit']['win_rate'])):.2f}",
@@ -241,7 +250,7 @@ def train(cfg) -> dict:
     def score(policy) -> dict:  # one compiled program for every policy of the run
         return _jsonable(jax.device_get(final_eval(state.replace(policy=policy), final_keys)))
 
-    ev = score(state.best if cfg.select_best else state.policy)
+    ev = score(output(state))
     final = {
         "env_steps": int(np.asarray(state.env_steps)[0]),
         "updates": int(np.asarray(state.updates)[0]),
@@ -252,9 +261,18 @@ def train(cfg) -> dict:
     }
     # what selection and averaging changed: the other policies, on the same episodes
     if cfg.select_best:
-        final["best_chunk"] = np.asarray(state.best_chunk).tolist()
-        final["best_score"] = np.asarray(state.best_score).tolist()
+        final["best_chunk"] = np.asarray(state.best_chunk)[:, 0].tolist()
+        final["best_score"] = np.asarray(state.best_score)[:, 0].tolist()
         final["eval_last_policy"] = score(state.policy)
+    if cfg.select_best and cfg.select_candidates > 1:
+        final["candidates"] = {  # per seed, in the re-selection's order
+            "chunks": np.asarray(state.best_chunk).tolist(),
+            "chunk_scores": np.asarray(state.best_score).tolist(),
+            "select_episodes": cfg.select_episodes,
+            "select_scores": (
+                None if reselect_scores is None else np.asarray(reselect_scores).tolist()
+            ),
+        }
     if cfg.policy_average > 0:
         final["eval_latest_actor"] = score(trainer.algo.policy_params(state.algo))
     _write_json(os.path.join(out, "final.json"), final)
@@ -263,6 +281,13 @@ def train(cfg) -> dict:
     if cfg.select_best:
         chunks = ", ".join(str(c) for c in np.atleast_1d(final["best_chunk"]))
         print(f"selected policy (select_best): the policy after chunk {chunks}")
+        if "candidates" in final:
+            for i, seed in enumerate(seeds):
+                kept = ", ".join(str(c) for c in final["candidates"]["chunks"][i])
+                print(
+                    f"  seed {seed}: re-selected from chunks {kept} on "
+                    f"{cfg.select_episodes} episodes per reference policy"
+                )
     for name in ("random", "pursuit", "opponent"):
         rates = ", ".join(f"{r:.2f}" for r in np.atleast_1d(ev[name]["win_rate"]))
         print(f"final win rate vs {name} ({cfg.final_eval_episodes} episodes, both sides): {rates}")

@@ -87,6 +87,13 @@ class TrainConfig:
             and `pursuit` win rates over its `eval_episodes`; later chunks win ties) instead of
             the last one. The final evaluation also plays the last policy on the same episodes.
             Off by default. See docs/design.md ("Selected policy").
+        select_candidates, select_episodes: with select_best, the policies of the
+            select_candidates best-scoring chunks are kept (default 1: the best one). With 2
+            or more, at the end of the run each candidate plays select_episodes fresh episodes
+            against each reference policy (the same episodes for every candidate), and the
+            output policy is the candidate that scores best there: a re-selection on more
+            episodes than a chunk's evaluation, which damps the luck of the best of many
+            noisy scores. The final evaluation then plays the output on episodes of its own.
         exploring_starts: the fraction of training episodes (drawn per episode) that start
             scattered: every UAV at a uniform position in 0.9 x the arena and a uniform heading
             (EnvParams.spawn_scatter) instead of the two facing formations, so that the
@@ -135,6 +142,8 @@ class TrainConfig:
     policy_average: float = 0.0
     average_opponents: bool = False
     select_best: bool = False
+    select_candidates: int = 1
+    select_episodes: int = 200
     exploring_starts: float = 0.0
     reward_scale: float = 0.1
     chunk_env_steps: int = 50_000
@@ -190,6 +199,11 @@ class TrainConfig:
                 "average_opponents needs policy_average > 0",
             ),
             (0.0 <= self.exploring_starts <= 1.0, "exploring_starts must be in [0, 1]"),
+            (self.select_candidates >= 1, "select_candidates must be >= 1"),
+            (
+                self.select_episodes >= 2 and self.select_episodes % 2 == 0,
+                "select_episodes must be even and >= 2",
+            ),
             (self.reward_scale > 0, "reward_scale must be > 0"),
             (self.chunk_env_steps >= 1, "chunk_env_steps must be >= 1"),
             (self.checkpoint_every >= 1, "checkpoint_every must be >= 1"),
@@ -271,9 +285,11 @@ class TrainState:
     updates: chex.Array  # i32[]
     last_swap: chex.Array  # i32[] env step of the last opponent replacement
     swaps: chex.Array  # i32[] replacements so far
-    best: Any  # policy params of the best-evaluated chunk so far (select_best)
-    best_score: chex.Array  # f32[] its evaluation score (-1 before the first evaluation)
-    best_chunk: chex.Array  # i32[] its chunk, counted from 1 (0 before the first)
+    # select_best: the policies of the select_candidates best-evaluated chunks so far, stacked
+    # on a leading axis, best first (`best_policy`); empty slots score -1 and have chunk 0
+    best: Any
+    best_score: chex.Array  # f32[select_candidates] their evaluation scores
+    best_chunk: chex.Array  # i32[select_candidates] their chunks, counted from 1
 
 
 class Trainer(NamedTuple):
@@ -366,6 +382,7 @@ def make_train(config: TrainConfig) -> Trainer:
         return jnp.concatenate([red, blue], axis=1)
 
     pool = config.opponent_pool
+    k = config.select_candidates
     first_ring = 1 if (config.keep_initial_opponent and pool > 1) else 0
 
     def opponent_actions(snapshots, obs: chex.Array, key: chex.PRNGKey, sigma) -> chex.Array:
@@ -410,9 +427,9 @@ def make_train(config: TrainConfig) -> Trainer:
             updates=zero,
             last_swap=zero,
             swaps=zero,
-            best=policy,
-            best_score=jnp.array(-1.0, jnp.float32),
-            best_chunk=zero,
+            best=jax.tree.map(lambda x: jnp.stack([x] * k), policy),
+            best_score=jnp.full((k,), -1.0, jnp.float32),
+            best_chunk=jnp.zeros((k,), jnp.int32),
         )
 
     def sample_batch(buffer, key, beta):
@@ -576,23 +593,72 @@ def config_from_dict(data: dict[str, Any]) -> TrainConfig:
 SELECTION_RIVALS = ("random", "pursuit")
 
 
+def _mean_reference_win_rate(ev: dict[str, dict[str, chex.Array]]) -> chex.Array:
+    return jnp.mean(jnp.stack([ev[name]["win_rate"] for name in SELECTION_RIVALS]))
+
+
 def select_best(ts: TrainState, ev: dict[str, dict[str, chex.Array]], chunk) -> TrainState:
-    """`ts` with `best` replaced by the run's policy when this chunk's evaluation `ev` (from
-    `make_evaluate`) scores at least as well as the best so far: the score is the mean win rate
-    against the reference policies (SELECTION_RIVALS), so later chunks win ties."""
-    score = jnp.mean(jnp.stack([ev[name]["win_rate"] for name in SELECTION_RIVALS]))
-    better = score >= ts.best_score
+    """`ts` with the run's policy entered among the kept best (`ts.best`, best first) when this
+    chunk's evaluation `ev` (from `make_evaluate`) scores at least as well as the last kept one:
+    the score is the mean win rate against the reference policies (SELECTION_RIVALS). A new
+    score goes before equal ones, so later chunks win ties; the last kept one drops out."""
+    score = _mean_reference_win_rate(ev)
+    slots = jnp.arange(ts.best_score.shape[0])
+    place = jnp.sum(ts.best_score > score)  # == the number of slots: not kept
+
+    def insert(new, old):
+        mask = lambda m: m.reshape(m.shape + (1,) * (old.ndim - 1))
+        shifted = jnp.concatenate([old[:1], old[:-1]])  # slot i <- slot i - 1
+        new = jnp.broadcast_to(jnp.asarray(new, old.dtype), old.shape[1:])
+        return jnp.where(mask(slots < place), old, jnp.where(mask(slots == place), new, shifted))
+
     return ts.replace(
-        best=jax.tree.map(lambda new, old: jnp.where(better, new, old), ts.policy, ts.best),
-        best_score=jnp.where(better, score, ts.best_score).astype(jnp.float32),
-        best_chunk=jnp.where(better, chunk, ts.best_chunk).astype(jnp.int32),
+        best=jax.tree.map(insert, ts.policy, ts.best),
+        best_score=insert(score, ts.best_score),
+        best_chunk=insert(chunk, ts.best_chunk),
     )
+
+
+def best_policy(ts: TrainState) -> Any:
+    """The selected policy: the first of the kept best (`select_best`)."""
+    return jax.tree.map(lambda x: x[0], ts.best)
+
+
+def make_reselect(trainer: Trainer, num_episodes: int):
+    """reselect(state, key) -> (state, scores f32[select_candidates]): every kept candidate
+    (`TrainState.best`) plays the reference policies on the same `num_episodes` episodes each
+    (both sides), and the candidates are reordered by the mean win rate there, best first (ties
+    keep their order; empty slots stay last, scored -1), so that `best_policy` is the one that
+    scored best. `best_score` stays each candidate's chunk evaluation score; `scores` are the
+    re-selection's, in the new order."""
+    from jaxswarm.evaluate import matches
+
+    algo, env, params = trainer.algo, trainer.env, trainer.params
+    rivals = {name: (REFERENCE_POLICIES[name], None) for name in SELECTION_RIVALS}
+
+    def reselect(ts: TrainState, key: chex.PRNGKey) -> tuple[TrainState, chex.Array]:
+        def score(policy):
+            return _mean_reference_win_rate(
+                matches(env, params, (algo.policy, policy), rivals, key, num_episodes)
+            )
+
+        scores = jnp.where(ts.best_score >= 0, jax.vmap(score)(ts.best), -1.0)
+        order = jnp.argsort(-scores, stable=True)
+        take = lambda x: x[order]
+        reordered = ts.replace(
+            best=jax.tree.map(take, ts.best),
+            best_score=take(ts.best_score),
+            best_chunk=take(ts.best_chunk),
+        )
+        return reordered, take(scores)
+
+    return reselect
 
 
 def make_evaluate(trainer: Trainer, num_episodes: int):
     """evaluate(state, key) -> {opponent: match counts}: the run's greedy policy
     (`TrainState.policy`) against the frozen opponent and the reference policies, each side half
-    the episodes. To score another policy of the run (the latest actor, `TrainState.best`) with
+    the episodes. To score another policy of the run (the latest actor, `best_policy`) with
     the same compiled program, pass `state.replace(policy=...)`."""
     from jaxswarm.evaluate import matches
 

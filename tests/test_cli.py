@@ -51,7 +51,8 @@ TRAIN_ARGS = [
     "--team-size", "2", "--n-obs", "2", "--n-obs-allies", "1",
     "--smfmarl.actor-hidden", "8", "--smfmarl.critic-hidden", "8",
     "--smfmarl.head-width", "4", "--smfmarl.embed-dim", "3", "--opponent-pool", "2",
-    "--policy-average", "0.1", "--select-best",
+    "--policy-average", "0.1", "--select-best", "--select-candidates", "2",
+    "--select-episodes", "4",
 ]  # fmt: skip
 
 
@@ -95,8 +96,15 @@ def test_train_writes_a_run_that_resumes_exactly_and_loads_as_a_policy(tmp_path)
     scores = [(r["eval_random_win_rate"] + r["eval_pursuit_win_rate"]) / 2 for r in records]
     running = [max(i for i in range(c + 1) if scores[i] == max(scores[: c + 1])) + 1
                for c in range(3)]  # fmt: skip
-    assert [r["best_chunk"] for r in records] == running
-    assert final["best_chunk"] == [running[-1]] and np.isclose(final["best_score"][0], max(scores))
+    assert [r["best_chunk"] for r in records[:2]] == running[:2]
+    # the two best chunks (later ones win ties) are re-selected on fresh episodes at the end
+    top = sorted(range(3), key=lambda i: (scores[i], i), reverse=True)[:2]
+    candidates = final["candidates"]
+    assert sorted(candidates["chunks"][0]) == sorted(i + 1 for i in top)
+    assert candidates["select_episodes"] == 4 and len(candidates["select_scores"][0]) == 2
+    assert candidates["select_scores"][0][0] >= candidates["select_scores"][0][1]
+    assert final["best_chunk"] == [candidates["chunks"][0][0]] == [records[-1]["best_chunk"]]
+    assert np.isclose(final["best_score"][0], scores[final["best_chunk"][0] - 1])
     assert set(final["eval_last_policy"]) == set(final["eval"])
 
     policy, params = jaxswarm.load_policy(str(out))

@@ -79,22 +79,64 @@ def test_without_averaging_the_runs_policy_is_the_latest_actor(run):
 
 
 def test_select_best_keeps_the_best_evaluated_policy_and_later_ties(run):
-    from jaxswarm.train import select_best
+    from jaxswarm.train import best_policy, select_best
 
     trainer, _, states, _ = run
     first, later = states[1], states[3]  # different policies
     rates = lambda r, p: {"random": {"win_rate": r}, "pursuit": {"win_rate": p}}
     kernel = lambda params: np.asarray(params["mlp"]["layers"][0]["kernel"].value)
-    assert int(states[0].best_chunk) == 0 and float(states[0].best_score) == -1.0
+    assert int(states[0].best_chunk[0]) == 0 and float(states[0].best_score[0]) == -1.0
     ts = select_best(first, rates(0.5, 0.7), 1)  # the first evaluation is always kept
-    assert int(ts.best_chunk) == 1 and np.isclose(float(ts.best_score), 0.6)
+    assert int(ts.best_chunk[0]) == 1 and np.isclose(float(ts.best_score[0]), 0.6)
     kept = dict(best=ts.best, best_score=ts.best_score, best_chunk=ts.best_chunk)
     worse = select_best(later.replace(**kept), rates(0.9, 0.2), 2)
-    assert int(worse.best_chunk) == 1 and np.array_equal(kernel(worse.best), kernel(first.policy))
+    assert int(worse.best_chunk[0]) == 1
+    assert np.array_equal(kernel(best_policy(worse)), kernel(first.policy))
     tie = select_best(worse, rates(0.2, 1.0), 3)  # the same mean: the later policy
-    assert int(tie.best_chunk) == 3 and np.array_equal(kernel(tie.best), kernel(later.policy))
+    assert int(tie.best_chunk[0]) == 3
+    assert np.array_equal(kernel(best_policy(tie)), kernel(later.policy))
     assert not np.array_equal(kernel(first.policy), kernel(later.policy))
     assert np.array_equal(kernel(tie.policy), kernel(later.policy))  # the run's policy untouched
+
+
+def test_select_candidates_keep_the_best_chunks_in_order_and_reselect_on_fresh_episodes():
+    from jaxswarm.train import best_policy, make_reselect, select_best
+
+    config = dataclasses.replace(TINY, select_best=True, select_candidates=3, select_episodes=4)
+    trainer = make_train(config)
+    ts = trainer.init(jax.random.key(5))
+    assert ts.best_score.shape == (3,) and np.all(np.asarray(ts.best_score) == -1.0)
+    # distinct policies: chunk c's policy is the initial one scaled by c
+    scaled = lambda c: jax.tree.map(lambda x: x * c, ts.policy)
+    rates = lambda r: {"random": {"win_rate": jnp.float32(r)}, "pursuit": {"win_rate": r}}
+    for chunk, rate in enumerate([0.5, 0.25, 0.75, 0.5, 0.125], start=1):
+        ts = select_best(ts.replace(policy=scaled(chunk)), rates(rate), chunk)
+    # kept: the three best, best first, the later of the two 0.5s first; 0.25, 0.125 dropped
+    assert np.asarray(ts.best_chunk).tolist() == [3, 4, 1]
+    np.testing.assert_allclose(ts.best_score, [0.75, 0.5, 0.5])
+    leaf = lambda p: np.asarray(jax.tree.leaves(p)[0])
+    for slot, chunk in enumerate([3, 4, 1]):
+        kept = jax.tree.map(lambda x: x[slot], ts.best)
+        np.testing.assert_allclose(leaf(kept), leaf(scaled(chunk)))
+
+    reselect = jax.jit(make_reselect(trainer, config.select_episodes))
+    after, scores = reselect(ts, jax.random.key(6))
+    scores = np.asarray(scores)
+    assert np.all(np.diff(scores) <= 0) and np.all((scores >= 0) & (scores <= 1))
+    # a permutation of the same candidates, each keeping its chunk score
+    by_chunk = dict(zip(np.asarray(ts.best_chunk).tolist(), np.asarray(ts.best_score).tolist()))
+    assert sorted(np.asarray(after.best_chunk).tolist()) == [1, 3, 4]
+    for chunk, score in zip(np.asarray(after.best_chunk).tolist(), np.asarray(after.best_score)):
+        assert np.isclose(score, by_chunk[chunk])
+    first = int(after.best_chunk[0])
+    np.testing.assert_allclose(leaf(best_policy(after)), leaf(scaled(first)))
+    # the re-selection's score of a candidate is its own: candidate 0 alone scores the same
+    alone = ts.replace(best_score=jnp.array([ts.best_score[0], -1.0, -1.0]))
+    _, own = reselect(alone, jax.random.key(6))
+    old_slot = np.asarray(ts.best_chunk).tolist().index(3)
+    new_slot = np.asarray(after.best_chunk).tolist().index(3)
+    assert np.isclose(float(own[0]), scores[new_slot]) and old_slot == 0
+    np.testing.assert_allclose(np.asarray(own)[1:], [-1.0, -1.0])  # empty slots stay last
 
 
 def test_policy_average_is_a_polyak_average_and_can_feed_the_opponents():
@@ -167,6 +209,10 @@ def test_config_round_trip_and_validation():
         TrainConfig(average_opponents=True)
     with pytest.raises(ValueError, match="exploring_starts"):
         TrainConfig(exploring_starts=1.5)
+    with pytest.raises(ValueError, match="select_candidates"):
+        TrainConfig(select_candidates=0)
+    with pytest.raises(ValueError, match="select_episodes"):
+        TrainConfig(select_episodes=3)
     with pytest.raises(ValueError, match="unknown config fields"):
         config_from_dict({"learning_rate": 1.0})
 
