@@ -11,7 +11,9 @@
   coalition value (K = 2) with agent i's own term only (`member_weight 0`). Evaluation during
   training plays 32 episodes per opponent a chunk (the final evaluation stays at 200), and the
   run's output policy is the best-evaluated chunk's (`select_best`; the final evaluation also
-  plays the last chunk's policy).
+  plays the last chunk's policy), re-selected at the end among the four best chunks on 200
+  fresh episodes per reference policy (`select_candidates 4`). A quarter of the training
+  episodes start scattered (`exploring_starts 0.25`; docs/benchmarks.md, "Eighth round").
 
 Every field can still be overridden on the command line, after the preset is applied.
 """
@@ -40,6 +42,8 @@ def tuned() -> TrainConfig:
         keep_initial_opponent=True,
         eval_episodes=32,
         select_best=True,
+        select_candidates=4,
+        exploring_starts=0.25,
         smfmarl=SMFMARLConfig(
             critic_view="agent", num_coalitions=2, member_weight=0.0, **_NETWORKS
         ),
