@@ -175,13 +175,15 @@ def train(cfg) -> dict:
     fields = ("best", "best_score", "best_chunk")
     select = jax.jit(
         jax.vmap(
-            lambda ts, ev, c: {k: getattr(select_best(ts, ev, c), k) for k in fields},
+            lambda ts, ev, c: {
+                k: getattr(select_best(ts, ev, c, cfg.select_score), k) for k in fields
+            },
             in_axes=(0, 0, None),
         )
     )
     reselect = jax.jit(jax.vmap(make_reselect(trainer, cfg.select_episodes)))
     reselect_keys = jax.random.split(jax.random.key(cfg.seed + 30_000), cfg.num_seeds)
-    reselect_scores = None
+    reselect_scores = reselect_rates = None
     output = jax.vmap(best_policy) if cfg.select_best else (lambda ts: ts.policy)
     state = init(keys)
     ckpt = Checkpointer(out, keep=2)
@@ -217,7 +219,7 @@ def train(cfg) -> dict:
             state = state.replace(**select(state, ev, c + 1))
             if cfg.select_candidates > 1 and c + 1 == cfg.num_chunks:
                 # before the last checkpoint, so that it holds the re-selected policy
-                state, reselect_scores = reselect(state, reselect_keys)
+                state, reselect_scores, reselect_rates = reselect(state, reselect_keys)
         ev = jax.device_get(ev)
         with open(metrics_path, "a") as f:
             for i, seed in enumerate(seeds):
@@ -269,8 +271,12 @@ def train(cfg) -> dict:
             "chunks": np.asarray(state.best_chunk).tolist(),
             "chunk_scores": np.asarray(state.best_score).tolist(),
             "select_episodes": cfg.select_episodes,
+            "select_score": cfg.select_score,
             "select_scores": (
                 None if reselect_scores is None else np.asarray(reselect_scores).tolist()
+            ),
+            "select_win_rates": (
+                None if reselect_rates is None else _jsonable(jax.device_get(reselect_rates))
             ),
         }
     if cfg.policy_average > 0:

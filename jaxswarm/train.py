@@ -83,10 +83,10 @@ class TrainConfig:
             latest actor.
         select_best: the run's output policy (the checkpoints' "policy" item, what
             `load_policy` returns and the final evaluation plays) is the policy of the chunk
-            whose evaluation against the reference policies scored best (mean of the `random`
-            and `pursuit` win rates over its `eval_episodes`; later chunks win ties) instead of
-            the last one. The final evaluation also plays the last policy on the same episodes.
-            Off by default. See docs/design.md ("Selected policy").
+            whose evaluation against the reference policies scored best (`select_score` of the
+            `random` and `pursuit` win rates over its `eval_episodes`; later chunks win ties)
+            instead of the last one. The final evaluation also plays the last policy on the
+            same episodes. Off by default. See docs/design.md ("Selected policy").
         select_candidates, select_episodes: with select_best, the policies of the
             select_candidates best-scoring chunks are kept (default 1: the best one). With 2
             or more, at the end of the run each candidate plays select_episodes fresh episodes
@@ -94,6 +94,10 @@ class TrainConfig:
             output policy is the candidate that scores best there: a re-selection on more
             episodes than a chunk's evaluation, which damps the luck of the best of many
             noisy scores. The final evaluation then plays the output on episodes of its own.
+        select_score: how a chunk's (and the re-selection's) win rates against the reference
+            policies make one score: "mean" (the default) or "min", the worst of them, so
+            that a policy is chosen for beating every reference policy rather than for a high
+            average over them.
         exploring_starts: the fraction of training episodes (drawn per episode) that start
             scattered: every UAV at a uniform position in 0.9 x the arena and a uniform heading
             (EnvParams.spawn_scatter) instead of the two facing formations, so that the
@@ -144,6 +148,7 @@ class TrainConfig:
     select_best: bool = False
     select_candidates: int = 1
     select_episodes: int = 200
+    select_score: str = "mean"
     exploring_starts: float = 0.0
     reward_scale: float = 0.1
     chunk_env_steps: int = 50_000
@@ -203,6 +208,10 @@ class TrainConfig:
             (
                 self.select_episodes >= 2 and self.select_episodes % 2 == 0,
                 "select_episodes must be even and >= 2",
+            ),
+            (
+                self.select_score in SELECTION_SCORES,
+                f"select_score must be one of {list(SELECTION_SCORES)}",
             ),
             (self.reward_scale > 0, "reward_scale must be > 0"),
             (self.chunk_env_steps >= 1, "chunk_env_steps must be >= 1"),
@@ -591,18 +600,30 @@ def config_from_dict(data: dict[str, Any]) -> TrainConfig:
 
 
 SELECTION_RIVALS = ("random", "pursuit")
+SELECTION_SCORES = ("mean", "min")
 
 
-def _mean_reference_win_rate(ev: dict[str, dict[str, chex.Array]]) -> chex.Array:
-    return jnp.mean(jnp.stack([ev[name]["win_rate"] for name in SELECTION_RIVALS]))
+def reference_win_rates(ev: dict[str, dict[str, chex.Array]]) -> dict[str, chex.Array]:
+    """{reference policy: win rate} of an evaluation (`matches`), for SELECTION_RIVALS."""
+    return {name: ev[name]["win_rate"] for name in SELECTION_RIVALS}
 
 
-def select_best(ts: TrainState, ev: dict[str, dict[str, chex.Array]], chunk) -> TrainState:
+def selection_score(win_rates: dict[str, chex.Array], how: str = "mean") -> chex.Array:
+    """One score from the win rates against the reference policies (`reference_win_rates`):
+    their mean, or with how="min" the worst of them (elementwise over any leading axes)."""
+    rates = jnp.stack([win_rates[name] for name in SELECTION_RIVALS])
+    return {"mean": jnp.mean, "min": jnp.min}[how](rates, axis=0)
+
+
+def select_best(
+    ts: TrainState, ev: dict[str, dict[str, chex.Array]], chunk, how: str = "mean"
+) -> TrainState:
     """`ts` with the run's policy entered among the kept best (`ts.best`, best first) when this
     chunk's evaluation `ev` (from `make_evaluate`) scores at least as well as the last kept one:
-    the score is the mean win rate against the reference policies (SELECTION_RIVALS). A new
-    score goes before equal ones, so later chunks win ties; the last kept one drops out."""
-    score = _mean_reference_win_rate(ev)
+    the score is `selection_score` of its win rates, reduced by `how` (the config's
+    `select_score`). A new score goes before equal ones, so later chunks win ties; the last
+    kept one drops out."""
+    score = selection_score(reference_win_rates(ev), how)
     slots = jnp.arange(ts.best_score.shape[0])
     place = jnp.sum(ts.best_score > score)  # == the number of slots: not kept
 
@@ -625,24 +646,28 @@ def best_policy(ts: TrainState) -> Any:
 
 
 def make_reselect(trainer: Trainer, num_episodes: int):
-    """reselect(state, key) -> (state, scores f32[select_candidates]): every kept candidate
-    (`TrainState.best`) plays the reference policies on the same `num_episodes` episodes each
-    (both sides), and the candidates are reordered by the mean win rate there, best first (ties
-    keep their order; empty slots stay last, scored -1), so that `best_policy` is the one that
-    scored best. `best_score` stays each candidate's chunk evaluation score; `scores` are the
-    re-selection's, in the new order."""
+    """reselect(state, key) -> (state, scores f32[select_candidates], win_rates): every kept
+    candidate (`TrainState.best`) plays the reference policies on the same `num_episodes`
+    episodes each (both sides), and the candidates are reordered by the config's
+    `select_score` of the win rates there, best first (ties keep their order; empty slots stay
+    last, scored -1), so that `best_policy` is the one that scored best. `best_score` stays
+    each candidate's chunk evaluation score; `scores` are the re-selection's and `win_rates`
+    ({reference policy: f32[select_candidates]}) the rates they came from, in the new order."""
     from jaxswarm.evaluate import matches
 
     algo, env, params = trainer.algo, trainer.env, trainer.params
     rivals = {name: (REFERENCE_POLICIES[name], None) for name in SELECTION_RIVALS}
+    how = trainer.config.select_score
 
-    def reselect(ts: TrainState, key: chex.PRNGKey) -> tuple[TrainState, chex.Array]:
-        def score(policy):
-            return _mean_reference_win_rate(
+    def reselect(ts: TrainState, key: chex.PRNGKey):
+        def rates(policy):
+            return reference_win_rates(
                 matches(env, params, (algo.policy, policy), rivals, key, num_episodes)
             )
 
-        scores = jnp.where(ts.best_score >= 0, jax.vmap(score)(ts.best), -1.0)
+        win_rates = jax.vmap(rates)(ts.best)
+        kept = ts.best_score >= 0
+        scores = jnp.where(kept, selection_score(win_rates, how), -1.0)
         order = jnp.argsort(-scores, stable=True)
         take = lambda x: x[order]
         reordered = ts.replace(
@@ -650,7 +675,8 @@ def make_reselect(trainer: Trainer, num_episodes: int):
             best_score=take(ts.best_score),
             best_chunk=take(ts.best_chunk),
         )
-        return reordered, take(scores)
+        win_rates = {k: take(jnp.where(kept, v, -1.0)) for k, v in win_rates.items()}
+        return reordered, take(scores), win_rates
 
     return reselect
 

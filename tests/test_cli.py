@@ -103,6 +103,10 @@ def test_train_writes_a_run_that_resumes_exactly_and_loads_as_a_policy(tmp_path)
     assert sorted(candidates["chunks"][0]) == sorted(i + 1 for i in top)
     assert candidates["select_episodes"] == 4 and len(candidates["select_scores"][0]) == 2
     assert candidates["select_scores"][0][0] >= candidates["select_scores"][0][1]
+    rates = candidates["select_win_rates"]  # what the mean re-selection scores came from
+    assert candidates["select_score"] == "mean" and set(rates) == {"random", "pursuit"}
+    means = [(r + p) / 2 for r, p in zip(rates["random"][0], rates["pursuit"][0])]
+    np.testing.assert_allclose(means, candidates["select_scores"][0], rtol=1e-6)
     assert final["best_chunk"] == [candidates["chunks"][0][0]] == [records[-1]["best_chunk"]]
     assert np.isclose(final["best_score"][0], scores[final["best_chunk"][0] - 1])
     assert set(final["eval_last_policy"]) == set(final["eval"])

@@ -120,9 +120,11 @@ def test_select_candidates_keep_the_best_chunks_in_order_and_reselect_on_fresh_e
         np.testing.assert_allclose(leaf(kept), leaf(scaled(chunk)))
 
     reselect = jax.jit(make_reselect(trainer, config.select_episodes))
-    after, scores = reselect(ts, jax.random.key(6))
+    after, scores, win_rates = reselect(ts, jax.random.key(6))
     scores = np.asarray(scores)
     assert np.all(np.diff(scores) <= 0) and np.all((scores >= 0) & (scores <= 1))
+    mean = (np.asarray(win_rates["random"]) + np.asarray(win_rates["pursuit"])) / 2
+    np.testing.assert_allclose(scores, mean, rtol=1e-6)  # the rates come in the new order
     # a permutation of the same candidates, each keeping its chunk score
     by_chunk = dict(zip(np.asarray(ts.best_chunk).tolist(), np.asarray(ts.best_score).tolist()))
     assert sorted(np.asarray(after.best_chunk).tolist()) == [1, 3, 4]
@@ -132,11 +134,38 @@ def test_select_candidates_keep_the_best_chunks_in_order_and_reselect_on_fresh_e
     np.testing.assert_allclose(leaf(best_policy(after)), leaf(scaled(first)))
     # the re-selection's score of a candidate is its own: candidate 0 alone scores the same
     alone = ts.replace(best_score=jnp.array([ts.best_score[0], -1.0, -1.0]))
-    _, own = reselect(alone, jax.random.key(6))
+    _, own, own_rates = reselect(alone, jax.random.key(6))
     old_slot = np.asarray(ts.best_chunk).tolist().index(3)
     new_slot = np.asarray(after.best_chunk).tolist().index(3)
     assert np.isclose(float(own[0]), scores[new_slot]) and old_slot == 0
     np.testing.assert_allclose(np.asarray(own)[1:], [-1.0, -1.0])  # empty slots stay last
+    np.testing.assert_allclose(np.asarray(own_rates["random"])[1:], [-1.0, -1.0])
+
+    # select_score "min": the worst reference win rate decides, at a chunk and in re-selection
+    worst = make_reselect(make_train(dataclasses.replace(config, select_score="min")), 4)
+    after_min, min_scores, min_rates = jax.jit(worst)(ts, jax.random.key(6))
+    low = np.minimum(np.asarray(min_rates["random"]), np.asarray(min_rates["pursuit"]))
+    np.testing.assert_allclose(min_scores, low)
+    assert np.all(np.diff(np.asarray(min_scores)) <= 0)
+    # the same episodes as the mean re-selection: each candidate's rates are unchanged
+    for slot, chunk in enumerate(np.asarray(after_min.best_chunk).tolist()):
+        other = np.asarray(after.best_chunk).tolist().index(chunk)
+        for name in ("random", "pursuit"):
+            assert np.isclose(min_rates[name][slot], win_rates[name][other])
+
+
+def test_select_score_min_keeps_the_policy_that_beats_every_reference_policy(run):
+    from jaxswarm.train import select_best, selection_score
+
+    _, _, states, _ = run
+    rates = lambda r, p: {"random": {"win_rate": jnp.float32(r)}, "pursuit": {"win_rate": p}}
+    lopsided, even = rates(1.0, 0.5), rates(0.7, 0.7)
+    assert np.isclose(float(selection_score({"random": 1.0, "pursuit": 0.5}, "min")), 0.5)
+    for how, kept in (("mean", 1), ("min", 2)):  # mean: 0.75 > 0.7; min: 0.7 > 0.5
+        ts = select_best(states[1], lopsided, 1, how)
+        ts = select_best(states[3].replace(best=ts.best, best_score=ts.best_score,
+                                           best_chunk=ts.best_chunk), even, 2, how)  # fmt: skip
+        assert int(ts.best_chunk[0]) == kept, how
 
 
 def test_policy_average_is_a_polyak_average_and_can_feed_the_opponents():
@@ -213,6 +242,8 @@ def test_config_round_trip_and_validation():
         TrainConfig(select_candidates=0)
     with pytest.raises(ValueError, match="select_episodes"):
         TrainConfig(select_episodes=3)
+    with pytest.raises(ValueError, match="select_score"):
+        TrainConfig(select_score="max")
     with pytest.raises(ValueError, match="unknown config fields"):
         config_from_dict({"learning_rate": 1.0})
 
