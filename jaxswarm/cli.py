@@ -176,7 +176,8 @@ def train(cfg) -> dict:
     select = jax.jit(
         jax.vmap(
             lambda ts, ev, c: {
-                k: getattr(select_best(ts, ev, c, cfg.select_score), k) for k in fields
+                k: getattr(select_best(ts, ev, c, cfg.select_score, cfg.select_targets), k)
+                for k in fields
             },
             in_axes=(0, 0, None),
         )
@@ -272,6 +273,7 @@ def train(cfg) -> dict:
             "chunk_scores": np.asarray(state.best_score).tolist(),
             "select_episodes": cfg.select_episodes,
             "select_score": cfg.select_score,
+            "select_targets": list(cfg.select_targets),
             "select_scores": (
                 None if reselect_scores is None else np.asarray(reselect_scores).tolist()
             ),

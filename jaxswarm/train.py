@@ -94,10 +94,11 @@ class TrainConfig:
             output policy is the candidate that scores best there: a re-selection on more
             episodes than a chunk's evaluation, which damps the luck of the best of many
             noisy scores. The final evaluation then plays the output on episodes of its own.
-        select_score: how a chunk's (and the re-selection's) win rates against the reference
-            policies make one score: "mean" (the default) or "min", the worst of them, so
-            that a policy is chosen for beating every reference policy rather than for a high
-            average over them.
+        select_score, select_targets: how a chunk's (and the re-selection's) win rates
+            against the reference policies (`random`, `pursuit`) make one score: each rate's
+            margin over its target (default 0, 0), then "mean" (the default) or "min", the
+            worst margin, so that a policy is chosen for meeting every target rather than for
+            a high average (with "mean" the targets only shift every score alike).
         exploring_starts: the fraction of training episodes (drawn per episode) that start
             scattered: every UAV at a uniform position in 0.9 x the arena and a uniform heading
             (EnvParams.spawn_scatter) instead of the two facing formations, so that the
@@ -149,6 +150,7 @@ class TrainConfig:
     select_candidates: int = 1
     select_episodes: int = 200
     select_score: str = "mean"
+    select_targets: tuple[float, float] = (0.0, 0.0)
     exploring_starts: float = 0.0
     reward_scale: float = 0.1
     chunk_env_steps: int = 50_000
@@ -212,6 +214,12 @@ class TrainConfig:
             (
                 self.select_score in SELECTION_SCORES,
                 f"select_score must be one of {list(SELECTION_SCORES)}",
+            ),
+            (
+                len(self.select_targets) == len(SELECTION_RIVALS)
+                and all(0.0 <= t <= 1.0 for t in self.select_targets),
+                f"select_targets must be {len(SELECTION_RIVALS)} win rates in [0, 1] "
+                f"(for {', '.join(SELECTION_RIVALS)})",
             ),
             (self.reward_scale > 0, "reward_scale must be > 0"),
             (self.chunk_env_steps >= 1, "chunk_env_steps must be >= 1"),
@@ -596,6 +604,7 @@ def config_from_dict(data: dict[str, Any]) -> TrainConfig:
         if name in data:
             sub = {k: tuple(v) if isinstance(v, list) else v for k, v in dict(data[name]).items()}
             data[name] = config_cls(**sub)
+    data = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
     return TrainConfig(**data)
 
 
@@ -608,22 +617,29 @@ def reference_win_rates(ev: dict[str, dict[str, chex.Array]]) -> dict[str, chex.
     return {name: ev[name]["win_rate"] for name in SELECTION_RIVALS}
 
 
-def selection_score(win_rates: dict[str, chex.Array], how: str = "mean") -> chex.Array:
+def selection_score(
+    win_rates: dict[str, chex.Array], how: str = "mean", targets=(0.0, 0.0)
+) -> chex.Array:
     """One score from the win rates against the reference policies (`reference_win_rates`):
-    their mean, or with how="min" the worst of them (elementwise over any leading axes)."""
-    rates = jnp.stack([win_rates[name] for name in SELECTION_RIVALS])
-    return {"mean": jnp.mean, "min": jnp.min}[how](rates, axis=0)
+    each rate's margin over its target (in SELECTION_RIVALS order), then their mean, or with
+    how="min" the worst of them (elementwise over any leading axes). In [-1, 1]."""
+    margins = [win_rates[name] - t for name, t in zip(SELECTION_RIVALS, targets, strict=True)]
+    return {"mean": jnp.mean, "min": jnp.min}[how](jnp.stack(margins), axis=0)
 
 
 def select_best(
-    ts: TrainState, ev: dict[str, dict[str, chex.Array]], chunk, how: str = "mean"
+    ts: TrainState,
+    ev: dict[str, dict[str, chex.Array]],
+    chunk,
+    how: str = "mean",
+    targets=(0.0, 0.0),
 ) -> TrainState:
     """`ts` with the run's policy entered among the kept best (`ts.best`, best first) when this
     chunk's evaluation `ev` (from `make_evaluate`) scores at least as well as the last kept one:
-    the score is `selection_score` of its win rates, reduced by `how` (the config's
-    `select_score`). A new score goes before equal ones, so later chunks win ties; the last
-    kept one drops out."""
-    score = selection_score(reference_win_rates(ev), how)
+    the score is `selection_score` of its win rates (`how`, `targets`: the config's
+    `select_score`, `select_targets`). A new score goes before equal ones, so later chunks win
+    ties; the last kept one drops out."""
+    score = selection_score(reference_win_rates(ev), how, targets)
     slots = jnp.arange(ts.best_score.shape[0])
     place = jnp.sum(ts.best_score > score)  # == the number of slots: not kept
 
@@ -657,7 +673,7 @@ def make_reselect(trainer: Trainer, num_episodes: int):
 
     algo, env, params = trainer.algo, trainer.env, trainer.params
     rivals = {name: (REFERENCE_POLICIES[name], None) for name in SELECTION_RIVALS}
-    how = trainer.config.select_score
+    how, targets = trainer.config.select_score, trainer.config.select_targets
 
     def reselect(ts: TrainState, key: chex.PRNGKey):
         def rates(policy):
@@ -666,9 +682,9 @@ def make_reselect(trainer: Trainer, num_episodes: int):
             )
 
         win_rates = jax.vmap(rates)(ts.best)
-        kept = ts.best_score >= 0
-        scores = jnp.where(kept, selection_score(win_rates, how), -1.0)
-        order = jnp.argsort(-scores, stable=True)
+        kept = ts.best_chunk > 0  # chunks count from 1; an empty slot has chunk 0
+        scores = jnp.where(kept, selection_score(win_rates, how, targets), -1.0)
+        order = jnp.argsort(-jnp.where(kept, scores, -jnp.inf), stable=True)
         take = lambda x: x[order]
         reordered = ts.replace(
             best=jax.tree.map(take, ts.best),

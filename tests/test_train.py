@@ -133,7 +133,10 @@ def test_select_candidates_keep_the_best_chunks_in_order_and_reselect_on_fresh_e
     first = int(after.best_chunk[0])
     np.testing.assert_allclose(leaf(best_policy(after)), leaf(scaled(first)))
     # the re-selection's score of a candidate is its own: candidate 0 alone scores the same
-    alone = ts.replace(best_score=jnp.array([ts.best_score[0], -1.0, -1.0]))
+    alone = ts.replace(
+        best_score=jnp.array([ts.best_score[0], -1.0, -1.0]),
+        best_chunk=jnp.array([ts.best_chunk[0], 0, 0], ts.best_chunk.dtype),
+    )
     _, own, own_rates = reselect(alone, jax.random.key(6))
     old_slot = np.asarray(ts.best_chunk).tolist().index(3)
     new_slot = np.asarray(after.best_chunk).tolist().index(3)
@@ -161,11 +164,19 @@ def test_select_score_min_keeps_the_policy_that_beats_every_reference_policy(run
     rates = lambda r, p: {"random": {"win_rate": jnp.float32(r)}, "pursuit": {"win_rate": p}}
     lopsided, even = rates(1.0, 0.5), rates(0.7, 0.7)
     assert np.isclose(float(selection_score({"random": 1.0, "pursuit": 0.5}, "min")), 0.5)
-    for how, kept in (("mean", 1), ("min", 2)):  # mean: 0.75 > 0.7; min: 0.7 > 0.5
-        ts = select_best(states[1], lopsided, 1, how)
-        ts = select_best(states[3].replace(best=ts.best, best_score=ts.best_score,
-                                           best_chunk=ts.best_chunk), even, 2, how)  # fmt: skip
-        assert int(ts.best_chunk[0]) == kept, how
+    # chunk 1 wins 1.0 / 0.5, chunk 2 0.7 / 0.7. Mean: 0.75 > 0.7; min: 0.5 < 0.7; min margin
+    # over the targets (0.95, 0.6): -0.1 (chunk 1) > -0.25 (chunk 2)
+    cases = (("mean", (0.0, 0.0), 1), ("min", (0.0, 0.0), 2), ("min", (0.95, 0.6), 1))
+    for how, targets, kept in cases:
+        ts = select_best(states[1], lopsided, 1, how, targets)
+        kept_so_far = dict(best=ts.best, best_score=ts.best_score, best_chunk=ts.best_chunk)
+        ts = select_best(states[3].replace(**kept_so_far), even, 2, how, targets)
+        assert int(ts.best_chunk[0]) == kept, (how, targets)
+    margins = selection_score({"random": 0.75, "pursuit": 0.9}, "min", (0.95, 0.6))
+    assert np.isclose(float(margins), -0.2)
+    assert np.isclose(
+        float(selection_score({"random": 1.0, "pursuit": 0.5}, "mean", (0.5, 0.5))), 0.25
+    )
 
 
 def test_policy_average_is_a_polyak_average_and_can_feed_the_opponents():
@@ -244,6 +255,9 @@ def test_config_round_trip_and_validation():
         TrainConfig(select_episodes=3)
     with pytest.raises(ValueError, match="select_score"):
         TrainConfig(select_score="max")
+    for bad in ((0.95,), (0.95, 1.5)):
+        with pytest.raises(ValueError, match="select_targets"):
+            TrainConfig(select_targets=bad)
     with pytest.raises(ValueError, match="unknown config fields"):
         config_from_dict({"learning_rate": 1.0})
 
