@@ -62,11 +62,13 @@ class TrainConfig:
             each; a replacement overwrites the oldest snapshot.
         keep_initial_opponent: with a pool of 2 or more, snapshot 0 stays the initial policy
             and replacements cycle through the others.
-        scripted_opponent, scripted_fraction: in this fraction of the envs (of each side
-            assignment) the opposing camp is the named reference policy instead of the frozen
-            copy (default 0: pure self-play, as the paper). Its transitions go into the buffer
-            like any other.
-        sigma_start, sigma_end: exploration noise, annealed linearly over the run.
+        scripted_opponent: the reference policy that plays the opposing camp in the
+            `scripted_fraction` of the envs.
+        scripted_fraction: in this fraction of the envs (of each side assignment) the opposing
+            camp is `scripted_opponent` instead of the frozen copy (default 0: pure self-play,
+            as the paper). Its transitions go into the buffer like any other.
+        sigma_start: exploration noise (Gaussian std) at the start, annealed linearly...
+        sigma_end: ...to this value at the end of the run.
         opponent_noise_max: 0 (default): the frozen opponents explore with the learner's
             sigma. Above 0: within each snapshot's group of envs, the opponents' noise scale is
             spread evenly from sigma to this value (1 is about as erratic as uniform random
@@ -87,18 +89,20 @@ class TrainConfig:
             `random` and `pursuit` win rates over its `eval_episodes`; later chunks win ties)
             instead of the last one. The final evaluation also plays the last policy on the
             same episodes. Off by default. See docs/design.md ("Selected policy").
-        select_candidates, select_episodes: with select_best, the policies of the
-            select_candidates best-scoring chunks are kept (default 1: the best one). With 2
-            or more, at the end of the run each candidate plays select_episodes fresh episodes
-            against each reference policy (the same episodes for every candidate), and the
-            output policy is the candidate that scores best there: a re-selection on more
-            episodes than a chunk's evaluation, which damps the luck of the best of many
-            noisy scores. The final evaluation then plays the output on episodes of its own.
-        select_score, select_targets: how a chunk's (and the re-selection's) win rates
-            against the reference policies (`random`, `pursuit`) make one score: each rate's
-            margin over its target (default 0, 0), then "mean" (the default) or "min", the
-            worst margin, so that a policy is chosen for meeting every target rather than for
-            a high average (with "mean" the targets only shift every score alike).
+        select_candidates: with select_best, the policies of this many best-scoring chunks
+            are kept (default 1: the best one). With 2 or more, at the end of the run each
+            candidate plays `select_episodes` fresh episodes against each reference policy
+            (the same episodes for every candidate), and the output policy is the candidate
+            that scores best there: a re-selection on more episodes than a chunk's
+            evaluation, which damps the luck of the best of many noisy scores. The final
+            evaluation then plays the output on episodes of its own.
+        select_episodes: episodes per reference policy in the re-selection (even).
+        select_score: how a chunk's (and the re-selection's) win rates against the reference
+            policies (`random`, `pursuit`) make one score: each rate's margin over its
+            `select_targets` entry, then "mean" (the default) or "min", the worst margin, so
+            that a policy is chosen for meeting every target rather than for a high average.
+        select_targets: the win rates against `random` and `pursuit` whose margins
+            `select_score` compares (default 0 0; with "mean" they shift every score alike).
         exploring_starts: the fraction of training episodes (drawn per episode) that start
             scattered: every UAV at a uniform position in 0.9 x the arena and a uniform heading
             (EnvParams.spawn_scatter) instead of the two facing formations, so that the
@@ -111,17 +115,24 @@ class TrainConfig:
             every chunk costs compute. `--resume` replays the chunks after the last one.
         eval_episodes: episodes per evaluation match during training (both sides, even).
         final_eval_episodes: episodes per match of the evaluation at the end of the run.
-        team_size, max_steps, n_obs, n_obs_allies: the env (team_size UAVs a side, episodes
-            of max_steps decision steps; every other constant at EnvParams' defaults).
-        advantage_weight, advantage_range, draw_reward, caught_penalty: training-reward
-            options, set on the env (defaults: the paper's rewards; see EnvParams and
-            docs/design.md). `caught_penalty` is eq. 17's reward for being caught or leaving
-            the arena (-5, the negative of a catch's +5); more negative makes a UAV value its
-            own survival above a catch. Win / loss / draw, and so every evaluation, does
-            not depend on them.
-        seed, num_seeds: seeds `seed .. seed + num_seeds - 1`, run vmapped.
-        out: run directory. resume: continue the run in `out` from its last checkpoint.
-        smfmarl, mfac: each algorithm's hyper-parameters (only `algo`'s are used).
+        team_size: UAVs a side (the env's other constants stay at EnvParams' defaults).
+        max_steps: decision steps per episode.
+        n_obs: nearest enemies in an observation.
+        n_obs_allies: nearest allies in an observation.
+        advantage_weight: training reward: weight of eq. 18's advantage term (EnvParams).
+        advantage_range: training reward: R > 0 puts R in place of D_catch in eq. 18's last
+            factor (D_catch - dr) / D_catch; 0 keeps it as written (docs/design.md).
+        draw_reward: training reward for a drawn episode (0, as the paper).
+        caught_penalty: training reward: eq. 17's reward for being caught or leaving the arena
+            (-5, the negative of a catch's +5); more negative makes a UAV value its own
+            survival above a catch. Win / loss / draw, and so every evaluation, depend on
+            none of the training-reward options.
+        seed: the first seed; the run covers `seed .. seed + num_seeds - 1`.
+        num_seeds: seeds run at once, vmapped.
+        out: run directory.
+        resume: continue the run in `out` from its last checkpoint.
+        smfmarl: SMFMARL's hyper-parameters (used with algo smfmarl).
+        mfac: MFAC's hyper-parameters (used with algo mfac).
     """
 
     algo: str = "smfmarl"
