@@ -11,9 +11,12 @@
   coalition value (K = 2) with agent i's own term only (`member_weight 0`). Evaluation during
   training plays 32 episodes per opponent a chunk (the final evaluation stays at 200), and the
   run's output policy is the best-evaluated chunk's (`select_best`; the final evaluation also
-  plays the last chunk's policy), re-selected at the end among the four best chunks on 200
-  fresh episodes per reference policy (`select_candidates 4`). A quarter of the training
-  episodes start scattered (`exploring_starts 0.25`; docs/benchmarks.md, "Eighth round").
+  plays the last chunk's policy), re-selected at the end among the eight best chunks on 200
+  fresh episodes per reference policy (`select_candidates 8`), a chunk's score being its
+  smallest margin over the win rates issue 3 asks for, 0.95 against `random` and 0.60
+  against `pursuit` (`select_score min`, `select_targets 0.95 0.6`). Half the training
+  episodes start scattered (`exploring_starts 0.5`; docs/benchmarks.md, "Eighth round" and
+  "Ninth round").
 
 Every field can still be overridden on the command line, after the preset is applied.
 """
@@ -42,8 +45,10 @@ def tuned() -> TrainConfig:
         keep_initial_opponent=True,
         eval_episodes=32,
         select_best=True,
-        select_candidates=4,
-        exploring_starts=0.25,
+        select_candidates=8,
+        select_score="min",
+        select_targets=(0.95, 0.6),
+        exploring_starts=0.5,
         smfmarl=SMFMARLConfig(
             critic_view="agent", num_coalitions=2, member_weight=0.0, **_NETWORKS
         ),
