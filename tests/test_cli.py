@@ -92,8 +92,10 @@ def test_train_writes_a_run_that_resumes_exactly_and_loads_as_a_policy(tmp_path)
     final = json.loads((out / "final.json").read_text())
     assert final["env_steps"] == 288 and final["eval_episodes"] == 4
     assert set(final["eval_latest_actor"]) == set(final["eval"])  # averaged vs latest actor
-    # select_best: the output policy is the last chunk with the best mean reference win rate
-    scores = [(r["eval_random_win_rate"] + r["eval_pursuit_win_rate"]) / 2 for r in records]
+    # select_best: the output policy is the last chunk with the best score, the preset's: the
+    # smallest margin of the reference win rates over (0.95, 0.6)
+    margin = lambda rnd, pur: min(rnd - 0.95, pur - 0.6)
+    scores = [margin(r["eval_random_win_rate"], r["eval_pursuit_win_rate"]) for r in records]
     running = [max(i for i in range(c + 1) if scores[i] == max(scores[: c + 1])) + 1
                for c in range(3)]  # fmt: skip
     assert [r["best_chunk"] for r in records[:2]] == running[:2]
@@ -103,10 +105,10 @@ def test_train_writes_a_run_that_resumes_exactly_and_loads_as_a_policy(tmp_path)
     assert sorted(candidates["chunks"][0]) == sorted(i + 1 for i in top)
     assert candidates["select_episodes"] == 4 and len(candidates["select_scores"][0]) == 2
     assert candidates["select_scores"][0][0] >= candidates["select_scores"][0][1]
-    rates = candidates["select_win_rates"]  # what the mean re-selection scores came from
-    assert candidates["select_score"] == "mean" and set(rates) == {"random", "pursuit"}
-    means = [(r + p) / 2 for r, p in zip(rates["random"][0], rates["pursuit"][0])]
-    np.testing.assert_allclose(means, candidates["select_scores"][0], rtol=1e-6)
+    rates = candidates["select_win_rates"]  # what the re-selection scores came from
+    assert (candidates["select_score"], candidates["select_targets"]) == ("min", [0.95, 0.6])
+    margins = [margin(r, p) for r, p in zip(rates["random"][0], rates["pursuit"][0])]
+    np.testing.assert_allclose(margins, candidates["select_scores"][0], atol=1e-6)
     assert final["best_chunk"] == [candidates["chunks"][0][0]] == [records[-1]["best_chunk"]]
     assert np.isclose(final["best_score"][0], scores[final["best_chunk"][0] - 1])
     assert set(final["eval_last_policy"]) == set(final["eval"])
@@ -117,6 +119,20 @@ def test_train_writes_a_run_that_resumes_exactly_and_loads_as_a_policy(tmp_path)
     obs = jax.random.normal(jax.random.key(0), (2, PursuitEvasion(2, 2, 2, 1).obs_dim))
     actions = policy(params, obs, jax.random.key(1))
     assert actions.shape == (2, 2) and np.all(np.abs(np.asarray(actions)) <= 1)
+
+    # experiments/candidates.py plays every kept candidate, in the re-selection's order, and
+    # scores each as the run does
+    import importlib.util
+
+    path = os.path.join(os.path.dirname(__file__), "..", "experiments", "candidates.py")
+    spec = importlib.util.spec_from_file_location("candidates", path)
+    script = sys.modules["candidates"] = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    rows = script.main(script.Args(str(out), episodes=4, seed=0))
+    assert [r["chunk"] for r in rows] == candidates["chunks"][0]
+    for r in rows:
+        assert sum(r["random"]) == sum(r["pursuit"]) == 4
+        assert np.isclose(r["score"], margin(r["random"][0] / 4, r["pursuit"][0] / 4), atol=1e-4)
 
     # Resume exactly: drop the last checkpoint (as if interrupted while writing it), resume:
     # chunk 3 is replayed from chunk 2's, its stale metrics replaced, and the policy is the same.
