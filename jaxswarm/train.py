@@ -611,12 +611,11 @@ def config_from_dict(data: dict[str, Any]) -> TrainConfig:
     unknown = sorted(set(data) - names)
     if unknown:
         raise ValueError(f"unknown config fields {unknown}")
+    tuples = lambda d: {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}  # JSON
     for name, (config_cls, _) in ALGORITHMS.items():
         if name in data:
-            sub = {k: tuple(v) if isinstance(v, list) else v for k, v in dict(data[name]).items()}
-            data[name] = config_cls(**sub)
-    data = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
-    return TrainConfig(**data)
+            data[name] = config_cls(**tuples(dict(data[name])))
+    return TrainConfig(**tuples(data))
 
 
 SELECTION_RIVALS = ("random", "pursuit")
