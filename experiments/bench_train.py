@@ -5,7 +5,9 @@ interleaved rounds (`--chunk-env-steps` env steps a chunk, learning on from the 
 round each. "collect only" runs the same chunk with no updates, so the learning share is the
 difference. Variants: the `--preset` config (default "tuned", the CLI's default) with K
 (coalition samples) in `--ks`, and as peers in the same run MFAC on the same preset and the
-"paper" preset. Figures are env-steps/s of the whole program.
+"paper" preset, and the preset's chunk vmapped over one seed ("vmap, 1 seed": the program
+`jaxswarm train` runs, which vmaps over its seeds; the other rows run one seed's chunk
+unbatched). Figures are env-steps/s of the whole program.
 
     python experiments/bench_train.py                  # tuned preset, K in 1 2 5 10
     python experiments/bench_train.py --ks 5 --repeats 2 --out docs/bench_train.json
@@ -36,11 +38,16 @@ class Args:
     out: str | None = None  # optional JSON file for the figures
 
 
-def prepare(config: TrainConfig):
-    """Compiles a chunk and runs it once; returns (config, chunk, state, first-run seconds)."""
+def prepare(config: TrainConfig, vmapped: bool = False):
+    """Compiles a chunk and runs it once; returns (config, chunk, state, first-run seconds).
+    `vmapped`: the chunk vmapped over one seed, as `jaxswarm train` runs it."""
     trainer = make_train(config)
-    chunk = jax.jit(trainer.chunk)
-    state = trainer.init(jax.random.key(0))
+    if vmapped:
+        chunk = jax.jit(jax.vmap(trainer.chunk))
+        state = jax.vmap(trainer.init)(jax.random.key(0)[None])
+    else:
+        chunk = jax.jit(trainer.chunk)
+        state = trainer.init(jax.random.key(0))
     t0 = time.perf_counter()
     state, metrics = chunk(state)
     jax.block_until_ready(metrics)
@@ -72,7 +79,9 @@ def main(args: Args) -> dict:
         variants["paper preset"] = timed("paper")
     # Compile everything first, then time in interleaved rounds (best round each), so that a
     # drifting shared CPU affects every variant alike.
-    prepared = {name: prepare(config) for name, config in variants.items()}
+    cli = f"K={base.smfmarl.num_coalitions}, vmap, 1 seed"
+    variants[cli] = base
+    prepared = {name: prepare(config, name == cli) for name, config in variants.items()}
     best = {name: float("inf") for name in variants}
     for _ in range(args.repeats):
         for name, entry in prepared.items():
@@ -99,7 +108,7 @@ def main(args: Args) -> dict:
             r["ms_per_update"] = 1000 * (best[name] - collect_s) / updates
         results[name] = r
         print(
-            f"{name:13s} {r['env_steps_per_s']:7.0f} env-steps/s, {r['updates_per_s']:5.1f} "
+            f"{name:17s} {r['env_steps_per_s']:7.0f} env-steps/s, {r['updates_per_s']:5.1f} "
             f"updates/s ({r.get('ms_per_update', 0):.0f} ms each), collection "
             f"{100 * r['collect_share']:.0f}% of the time, 4M env steps in "
             f"{r['minutes_for_4M']:.1f} min, replay {r['replay_mib']:.0f} MiB"

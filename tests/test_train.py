@@ -233,6 +233,22 @@ def test_vmap_over_seeds_matches_single_runs():
     np.testing.assert_allclose(leaf(both)[1], leaf(one), rtol=2e-4, atol=2e-5)
 
 
+def test_prioritised_replay_learns_priorities_under_vmap_as_in_single_runs():
+    # with prioritised replay the buffer is carried through the learning scan (priorities
+    # change between updates); with the uniform buffer it is not, the test above covers that
+    trainer = make_train(dataclasses.replace(TINY, total_env_steps=96, prioritised=True))
+    keys = jax.random.split(jax.random.key(6), 2)
+    both = jax.jit(jax.vmap(trainer.train))(keys)[0]
+    one = jax.jit(trainer.train)(keys[1])[0]
+    tree = lambda s: np.asarray(s.buffer.sum_tree_state.nodes)
+    np.testing.assert_allclose(tree(both)[1], tree(one), rtol=2e-4, atol=2e-5)
+    # every item enters at the running maximum priority; the updates gave the sampled ones
+    # their TD errors, so the stored priorities are no longer all alike
+    leaves = tree(one)[-(2**one.buffer.sum_tree_state.tree_depth) :]
+    stored = leaves[leaves > 0]
+    assert stored.size > 0 and np.unique(stored).size > 1
+
+
 def test_config_round_trip_and_validation():
     assert config_from_dict(config_to_dict(TINY)) == TINY
     with pytest.raises(ValueError, match="num_envs"):
