@@ -234,8 +234,8 @@ def test_vmap_over_seeds_matches_single_runs():
 
 
 def test_prioritised_replay_learns_priorities_under_vmap_as_in_single_runs():
-    # with prioritised replay the buffer is carried through the learning scan (priorities
-    # change between updates); with the uniform buffer it is not, the test above covers that
+    # prioritised replay changes the buffer inside the learning scan (priorities between
+    # updates); the test above covers the uniform buffer, which the updates leave as it is
     trainer = make_train(dataclasses.replace(TINY, total_env_steps=96, prioritised=True))
     keys = jax.random.split(jax.random.key(6), 2)
     both = jax.jit(jax.vmap(trainer.train))(keys)[0]
