@@ -4,8 +4,9 @@ Every variant's chunk is compiled and run once first; then all are timed in `--r
 interleaved rounds (`--chunk-env-steps` env steps a chunk, learning on from the start), best
 round each. "collect only" runs the same chunk with no updates, so the learning share is the
 difference. Variants: the `--preset` config (default "tuned", the CLI's default) with K
-(coalition samples) in `--ks`, and as peers in the same run MFAC on the same preset and the
-"paper" preset, and the preset's chunk vmapped over one seed ("vmap, 1 seed": the program
+(coalition samples) in `--ks`, and as peers in the same run the preset with the dataclass's
+member-head width (64) where the preset's differs, MFAC on the same preset and the "paper"
+preset, and the preset's chunk vmapped over one seed ("vmap, 1 seed": the program
 `jaxswarm train` runs, which vmaps over its seeds; the other rows run one seed's chunk
 unbatched). Figures are env-steps/s of the whole program.
 
@@ -23,6 +24,7 @@ import time
 import jax
 import tyro
 
+from jaxswarm.algos import SMFMARLConfig
 from jaxswarm.presets import DEFAULT_PRESET, preset
 from jaxswarm.replay import buffer_bytes
 from jaxswarm.train import TrainConfig, make_train
@@ -32,7 +34,7 @@ from jaxswarm.train import TrainConfig, make_train
 class Args:
     preset: str = DEFAULT_PRESET
     ks: tuple[int, ...] = (1, 2, 5, 10)
-    peers: bool = True  # also MFAC on the same preset and the "paper" preset
+    peers: bool = True  # also head width 64, MFAC on the same preset and the "paper" preset
     chunk_env_steps: int = 16_384
     repeats: int = 3
     out: str | None = None  # optional JSON file for the figures
@@ -75,6 +77,11 @@ def main(args: Args) -> dict:
             base, smfmarl=dataclasses.replace(base.smfmarl, num_coalitions=k)
         )
     if args.peers:
+        width = SMFMARLConfig().head_width
+        if base.smfmarl.head_width != width:
+            variants[f"K={base.smfmarl.num_coalitions}, head {width}"] = dataclasses.replace(
+                base, smfmarl=dataclasses.replace(base.smfmarl, head_width=width)
+            )
         variants["MFAC"] = dataclasses.replace(base, algo="mfac")
         variants["paper preset"] = timed("paper")
     # Compile everything first, then time in interleaved rounds (best round each), so that a

@@ -8,15 +8,16 @@
   team transitions per 512 env steps, 64-64 actor and 128-128 critic, egocentric features, twin
   critics with target smoothing, γ = 0.95, the radar range in the advantage reward's last
   factor, a pool of 4 frozen opponents keeping the initial policy; SMFMARL with the agent-view
-  coalition value (K = 2) with agent i's own term only (`member_weight 0`). Evaluation during
-  training plays 32 episodes per opponent a chunk (the final evaluation stays at 200), and the
-  run's output policy is the best-evaluated chunk's (`select_best`; the final evaluation also
-  plays the last chunk's policy), re-selected at the end among the eight best chunks on 200
-  fresh episodes per reference policy (`select_candidates 8`), a chunk's score being its
-  smallest margin over the win rates issue 3 asks for, 0.95 against `random` and 0.60
-  against `pursuit` (`select_score min`, `select_targets 0.95 0.6`). Half the training
-  episodes start scattered (`exploring_starts 0.5`; docs/benchmarks.md, "Eighth round" and
-  "Ninth round").
+  coalition value (K = 2) with agent i's own term only (`member_weight 0`) and a member head
+  of width 32 (`head_width`; a sixth off a chunk against 64, docs/benchmarks.md, "Tenth
+  round"). Evaluation during training plays 32 episodes per opponent a chunk (the final
+  evaluation stays at 200), and the run's output policy is the best-evaluated chunk's
+  (`select_best`; the final evaluation also plays the last chunk's policy), re-selected at the
+  end among the eight best chunks on 200 fresh episodes per reference policy
+  (`select_candidates 8`), a chunk's score being its smallest margin over the win rates issue
+  3 asks for, 0.95 against `random` and 0.60 against `pursuit` (`select_score min`,
+  `select_targets 0.95 0.6`). Half the training episodes start scattered (`exploring_starts
+  0.5`; docs/benchmarks.md, "Eighth round" and "Ninth round").
 
 Every field can still be overridden on the command line, after the preset is applied.
 """
@@ -50,7 +51,11 @@ def tuned() -> TrainConfig:
         select_targets=(0.95, 0.6),
         exploring_starts=0.5,
         smfmarl=SMFMARLConfig(
-            critic_view="agent", num_coalitions=2, member_weight=0.0, **_NETWORKS
+            critic_view="agent",
+            num_coalitions=2,
+            member_weight=0.0,
+            head_width=32,
+            **_NETWORKS,
         ),
         mfac=MFACConfig(**_NETWORKS),
     )
