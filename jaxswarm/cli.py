@@ -104,6 +104,18 @@ def render(cfg: RenderConfig) -> dict:
     return summary
 
 
+def _differences(run: dict, given: dict, prefix: str = "", skip=()) -> list[str]:
+    """'field: run X, given Y' for each (nested, dotted) field whose values differ."""
+    diff = []
+    for k in sorted((set(run) | set(given)) - set(skip)):
+        a, b = run.get(k), given.get(k)
+        if isinstance(a, dict) and isinstance(b, dict):
+            diff += _differences(a, b, f"{prefix}{k}.")
+        elif a != b:
+            diff.append(f"{prefix}{k}: run {a!r}, given {b!r}")
+    return diff
+
+
 def _write_json(path: str, data: dict) -> None:
     """Writes JSON atomically: a reader never sees a half-written file."""
     tmp = path + ".tmp"
@@ -156,9 +168,10 @@ def train(cfg) -> dict:
             previous = json.load(f)
         previous.pop("resume", None)
         config_from_dict(previous)  # validates the saved file
-        if previous != json.loads(json.dumps(saved)):
-            diff = sorted(k for k in saved if previous.get(k) != json.loads(json.dumps(saved[k])))
-            raise ValueError(f"--resume: config differs from the run in {out} in {diff}")
+        # where the run lives is not part of its config: a moved run directory resumes
+        diff = _differences(previous, json.loads(json.dumps(saved)), skip=("out",))
+        if diff:
+            raise ValueError(f"--resume: config differs from the run in {out}: {'; '.join(diff)}")
     elif os.path.exists(config_path):
         raise FileExistsError(f"{out} already holds a run; pass --resume or choose another --out")
     os.makedirs(out, exist_ok=True)

@@ -146,14 +146,20 @@ def test_train_writes_a_run_that_resumes_exactly_and_loads_as_a_policy(tmp_path)
     lines = (out / "metrics.jsonl").read_text().splitlines()
     assert [json.loads(line)["chunk"] for line in lines] == [1, 2, 3]
 
-    # A run directory is never overwritten, and resumes only with its own config.
+    # A run directory is never overwritten, and resumes only with its own config; the error
+    # names each differing field, nested ones dotted, and not the directory (a moved run resumes).
     assert main(["train", *run]) == 2
-    changed = [*run, "--resume", "--batch-size", "16"]
+    moved = tmp_path / "moved"
+    shutil.copytree(out, moved)
+    changed = [*run, "--out", str(moved), "--resume", "--batch-size", "16",
+               "--smfmarl.head-width", "5"]  # fmt: skip
     proc = subprocess.run(
         [sys.executable, "-m", "jaxswarm", "train", *changed], capture_output=True, text=True
     )
-    assert proc.returncode == 2 and "batch_size" in proc.stderr and "Traceback" not in proc.stderr
-    assert (out / "metrics.jsonl").read_text().splitlines() == lines
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    message = proc.stderr.strip().splitlines()[-1]
+    assert message.endswith(": batch_size: run 8, given 16; smfmarl.head_width: run 4, given 5")
+    assert (moved / "metrics.jsonl").read_text().splitlines() == lines
 
 
 def test_train_refuses_bad_input_cleanly(tmp_path):
