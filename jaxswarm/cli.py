@@ -104,7 +104,7 @@ def render(cfg: RenderConfig) -> dict:
     return summary
 
 
-def _differences(run: dict, given: dict, prefix: str = "", skip=()) -> list[str]:
+def _differences(run: dict, given: dict, prefix: str = "", skip: tuple = ()) -> list[str]:
     """'field: run X, given Y' for each (nested, dotted) field whose values differ."""
     diff = []
     for k in sorted((set(run) | set(given)) - set(skip)):
