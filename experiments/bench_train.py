@@ -44,12 +44,11 @@ def prepare(config: TrainConfig, vmapped: bool = False):
     """Compiles a chunk and runs it once; returns (config, chunk, state, first-run seconds).
     `vmapped`: the chunk vmapped over one seed, as `jaxswarm train` runs it."""
     trainer = make_train(config)
+    run, init, key = trainer.chunk, trainer.init, jax.random.key(0)
     if vmapped:
-        chunk = jax.jit(jax.vmap(trainer.chunk))
-        state = jax.vmap(trainer.init)(jax.random.key(0)[None])
-    else:
-        chunk = jax.jit(trainer.chunk)
-        state = trainer.init(jax.random.key(0))
+        run, init, key = jax.vmap(run), jax.vmap(init), key[None]
+    chunk = jax.jit(run)
+    state = init(key)
     t0 = time.perf_counter()
     state, metrics = chunk(state)
     jax.block_until_ready(metrics)
