@@ -3,14 +3,13 @@
 Every variant's chunk is compiled and run once first; then all are timed in `--repeats`
 interleaved rounds (`--chunk-env-steps` env steps a chunk, learning on from the start), best
 round each. "collect only" runs the same chunk with no updates, so the learning share is the
-difference. Variants: the `--preset` config (default "tuned", the CLI's default) with K
-(coalition samples) in `--ks`, and as peers in the same run the preset with the dataclass's
-member-head width (64) where the preset's differs, MFAC on the same preset and the "paper"
-preset, and the preset's chunk vmapped over one seed ("vmap, 1 seed": the program
-`jaxswarm train` runs, which vmaps over its seeds; the other rows run one seed's chunk
-unbatched). Figures are env-steps/s of the whole program.
+difference. Variants: the `--preset` config (default "default", `TrainConfig()`) with K
+(coalition samples) in `--ks`, and as peers in the same run the preset with a member head of
+width 64, MFAC on the same preset and the "paper" preset, and the preset's chunk vmapped over
+one seed ("vmap, 1 seed": the program `jaxswarm train` runs, which vmaps over its seeds; the
+other rows run one seed's chunk unbatched). Figures are env-steps/s of the whole program.
 
-    python experiments/bench_train.py                  # tuned preset, K in 1 2 5 10
+    python experiments/bench_train.py                  # the default config, K in 1 2 5 10
     python experiments/bench_train.py --ks 5 --repeats 2 --out docs/bench_train.json
 """
 
@@ -24,15 +23,17 @@ import time
 import jax
 import tyro
 
-from jaxswarm.algos import SMFMARLConfig
-from jaxswarm.presets import DEFAULT_PRESET, preset
+from jaxswarm.config import TrainConfig, override
+from jaxswarm.presets import preset
 from jaxswarm.replay import buffer_bytes
-from jaxswarm.train import TrainConfig, make_train
+from jaxswarm.train import make_train
+
+PEER_HEAD_WIDTH = 64
 
 
 @dataclasses.dataclass(frozen=True)
 class Args:
-    preset: str = DEFAULT_PRESET
+    preset: str = "default"
     ks: tuple[int, ...] = (1, 2, 5, 10)
     peers: bool = True  # also head width 64, MFAC on the same preset and the "paper" preset
     chunk_env_steps: int = 16_384
@@ -58,30 +59,27 @@ def prepare(config: TrainConfig, vmapped: bool = False):
 def main(args: Args) -> dict:
     def timed(name: str) -> TrainConfig:
         """The named preset, learning from the start, in chunks of the benchmark's size."""
-        return dataclasses.replace(
-            preset(name), chunk_env_steps=args.chunk_env_steps, warmup_env_steps=0
-        )
+        changes = {"chunk_env_steps": args.chunk_env_steps, "collect.warmup_env_steps": 0}
+        return override(preset(name), changes)
 
     base = timed(args.preset)
     print(f"devices: {jax.devices()}; {platform.processor() or platform.machine()}")
     print(
-        f"preset {args.preset}: {base.num_envs} envs x {base.rollout_len} steps, "
-        f"{base.updates_per_rollout} updates of {base.batch_size} per rollout, "
+        f"preset {args.preset}: {base.collect.num_envs} envs x {base.collect.rollout_len} steps, "
+        f"{base.replay.updates_per_rollout} updates of {base.replay.batch_size} per rollout, "
         f"{base.smfmarl.critic_view} view, K={base.smfmarl.num_coalitions}, "
         f"chunk {base.steps_per_chunk} env steps"
     )
-    variants = {"collect only": dataclasses.replace(base, updates_per_rollout=0)}
+    variants = {"collect only": override(base, {"replay.updates_per_rollout": 0})}
     for k in args.ks:
-        variants[f"K={k}"] = dataclasses.replace(
-            base, smfmarl=dataclasses.replace(base.smfmarl, num_coalitions=k)
-        )
+        variants[f"K={k}"] = override(base, {"smfmarl.num_coalitions": k})
     if args.peers:
-        width = SMFMARLConfig().head_width
+        width = PEER_HEAD_WIDTH
         if base.smfmarl.head_width != width:
-            variants[f"K={base.smfmarl.num_coalitions}, head {width}"] = dataclasses.replace(
-                base, smfmarl=dataclasses.replace(base.smfmarl, head_width=width)
+            variants[f"K={base.smfmarl.num_coalitions}, head {width}"] = override(
+                base, {"smfmarl.head_width": width}
             )
-        variants["MFAC"] = dataclasses.replace(base, algo="mfac")
+        variants["MFAC"] = override(base, {"algo": "mfac"})
         variants["paper preset"] = timed("paper")
     # Compile everything first, then time in interleaved rounds (best round each), so that a
     # drifting shared CPU affects every variant alike.
@@ -102,15 +100,17 @@ def main(args: Args) -> dict:
     for name, (config, _, state, first) in prepared.items():
         r = {
             "env_steps_per_s": config.steps_per_chunk / best[name],
-            "updates_per_s": config.iterations_per_chunk * config.updates_per_rollout / best[name],
+            "updates_per_s": config.iterations_per_chunk
+            * config.replay.updates_per_rollout
+            / best[name],
             "chunk_s": best[name],
             "first_chunk_s (compile + run)": first,
             "replay_mib": buffer_bytes(state.buffer) / 2**20,
             "collect_share": collect_s / best[name],
             "minutes_for_4M": 4e6 / (config.steps_per_chunk / best[name]) / 60,
         }
-        if config.updates_per_rollout:
-            updates = config.iterations_per_chunk * config.updates_per_rollout
+        if config.replay.updates_per_rollout:
+            updates = config.iterations_per_chunk * config.replay.updates_per_rollout
             r["ms_per_update"] = 1000 * (best[name] - collect_s) / updates
         results[name] = r
         print(

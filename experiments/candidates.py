@@ -1,7 +1,7 @@
-"""Every kept candidate of a finished run (`select_candidates`) on many fresh episodes: for
+"""Every kept candidate of a finished run (`select.candidates`) on many fresh episodes: for
 each one its chunk, chunk score and win / loss / draw against each reference policy, both side
-assignments, with the score the run's `select_score` / `select_targets` give those rates. So a
-researcher can see what the re-selection chose from, on more episodes than it had.
+assignments, with the score the run's `select.score` gives those rates. So a researcher can
+see what the re-selection chose from, on more episodes than it had.
 
     python experiments/candidates.py runs/train --episodes 1000 --seed 101
 
@@ -29,16 +29,12 @@ class Args:
 
 
 def main(args: Args) -> list[dict]:
+    from jaxswarm import selection
     from jaxswarm.checkpoint import Checkpointer
+    from jaxswarm.config import SELECTION_RIVALS, config_from_dict
     from jaxswarm.evaluate import matches
     from jaxswarm.policies import REFERENCE_POLICIES
-    from jaxswarm.train import (
-        SELECTION_RIVALS,
-        config_from_dict,
-        make_train,
-        reference_win_rates,
-        selection_score,
-    )
+    from jaxswarm.train import make_train
 
     config_path = os.path.join(args.run_dir, "config.json")
     if not os.path.exists(config_path):
@@ -47,8 +43,8 @@ def main(args: Args) -> list[dict]:
         raise ValueError(f"--episodes must be even and >= 2, got {args.episodes}")
     with open(config_path) as f:
         cfg = config_from_dict(json.load(f))
-    if not cfg.select_best:
-        raise ValueError(f"{args.run_dir} was trained without select_best: no candidates")
+    if not cfg.select.candidates:
+        raise ValueError(f"{args.run_dir} was trained with select.candidates 0: no candidates")
     if not 0 <= args.seed_index < cfg.num_seeds:
         raise ValueError(f"--seed-index must be in [0, {cfg.num_seeds}), got {args.seed_index}")
     trainer = make_train(cfg)
@@ -67,14 +63,13 @@ def main(args: Args) -> list[dict]:
     key = jax.random.key(args.seed)  # the same episodes for every candidate
     print(f"{args.run_dir}: checkpoint after chunk {step}, {args.episodes} episodes a reference")
     rows = []
-    for slot, chunk in enumerate(np.asarray(state.best_chunk).tolist()):
+    cands = state.candidates
+    for slot, chunk in enumerate(np.asarray(cands.chunk).tolist()):
         if chunk == 0:
             continue  # an empty slot
-        ev = jax.device_get(play(jax.tree.map(lambda x: x[slot], state.best), key))
-        score = float(
-            selection_score(reference_win_rates(ev), cfg.select_score, cfg.select_targets)
-        )
-        row = {"slot": slot, "chunk": chunk, "chunk_score": float(state.best_score[slot])}
+        ev = jax.device_get(play(jax.tree.map(lambda x: x[slot], cands.params), key))
+        score = float(selection.score(selection.reference_win_rates(ev), cfg.select.score))
+        row = {"slot": slot, "chunk": chunk, "chunk_score": float(cands.score[slot])}
         row.update(
             {name: [int(ev[name][k]) for k in ("wins", "losses", "draws")] for name in rivals}
         )
@@ -86,7 +81,7 @@ def main(args: Args) -> list[dict]:
         )
         print(
             f"slot {slot} (chunk {chunk}, chunk score {row['chunk_score']:.3f}): {counts}; "
-            f"{cfg.select_score} score {score:+.4f}"
+            f"{cfg.select.score} {score:.4f}"
         )
     return rows
 

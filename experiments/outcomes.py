@@ -74,8 +74,9 @@ def outcomes(env, params, red, blue, keys, learner_team: int) -> dict[str, float
 
 def main(args: Args) -> dict:
     import jaxswarm
+    from jaxswarm.config import config_from_dict
     from jaxswarm.policies import get_policy
-    from jaxswarm.train import config_from_dict, make_train
+    from jaxswarm.train import make_train
 
     policy, params = jaxswarm.load_policy(args.run_dir)  # clear errors for a bad run_dir
     with open(os.path.join(args.run_dir, "config.json")) as f:

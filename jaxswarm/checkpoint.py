@@ -2,9 +2,9 @@
 
 This is the only module that imports orbax. A run directory holds `checkpoints/<step>/` with
 two items: "state" (every array of the `TrainState`: parameters, optimiser, replay buffer,
-opponent, env states, keys, counters, so a resumed run continues exactly) and "policy" (the
-run's output policy parameters: `TrainState.policy`, or `train.best_policy` with
-`select_best`; all that `jaxswarm.load_policy` reads).
+opponent pool, env states, keys, counters, kept candidates, so a resumed run continues exactly)
+and "policy" (the run's output policy parameters, `jaxswarm.selection`; all that
+`jaxswarm.load_policy` reads).
 """
 
 from __future__ import annotations
@@ -106,7 +106,8 @@ def load_policy(run_dir: str, seed_index: int = 0):
     """
     import json
 
-    from jaxswarm.train import config_from_dict, make_train
+    from jaxswarm.config import config_from_dict
+    from jaxswarm.train import make_train
 
     config_path = os.path.join(run_dir, "config.json")
     if not os.path.exists(config_path):

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import os
 import sys
 import time
@@ -63,6 +62,7 @@ def render(cfg: RenderConfig) -> dict:
     from jaxswarm.env.render import save_animation, save_snapshots
     from jaxswarm.policies import get_policy
     from jaxswarm.rollout import play_episode
+    from jaxswarm.runner import write_json
 
     env = PursuitEvasion(cfg.n_red, cfg.n_blue, cfg.n_obs, cfg.n_obs_allies)
     params = env.default_params.replace(max_steps=cfg.steps)
@@ -95,7 +95,7 @@ def render(cfg: RenderConfig) -> dict:
         length=length,
         fps=cfg.fps,
     )
-    _write_json(os.path.join(cfg.out, "summary.json"), summary)
+    write_json(os.path.join(cfg.out, "summary.json"), summary)
     print(
         f"{cfg.red} (red) vs {cfg.blue} (blue): winner {summary['winner']}, "
         f"alive {summary['red_alive']} vs {summary['blue_alive']}; "
@@ -104,254 +104,30 @@ def render(cfg: RenderConfig) -> dict:
     return summary
 
 
-def _differences(run: dict, given: dict, prefix: str = "", skip: tuple = ()) -> list[str]:
-    """'field: run X, given Y' for each (nested, dotted) field whose values differ."""
-    diff = []
-    for k in sorted((set(run) | set(given)) - set(skip)):
-        a, b = run.get(k), given.get(k)
-        if isinstance(a, dict) and isinstance(b, dict):
-            diff += _differences(a, b, f"{prefix}{k}.")
-        elif a != b:
-            diff.append(f"{prefix}{k}: run {a!r}, given {b!r}")
-    return diff
+def train(config) -> dict:
+    """`jaxswarm train`: the run of `config` (`jaxswarm.run`); returns its final.json."""
+    from jaxswarm.runner import run
 
-
-def _write_json(path: str, data: dict) -> None:
-    """Writes JSON atomically: a reader never sees a half-written file."""
-    tmp = path + ".tmp"
-    with open(tmp, "w") as f:
-        json.dump(data, f, indent=2)
-    os.replace(tmp, path)
-
-
-def _jsonable(tree) -> dict:
-    import numpy as np
-
-    return {
-        k: _jsonable(v) if isinstance(v, dict) else np.asarray(v).tolist() for k, v in tree.items()
-    }
-
-
-def _seed_slice(tree, i: int) -> dict:
-    return {k: _seed_slice(v, i) if isinstance(v, dict) else v[i] for k, v in tree.items()}
-
-
-def train(cfg) -> dict:
-    """Runs (or resumes) a training job in cfg.out: progress bar, metrics.jsonl written as it
-    goes, checkpoints every `checkpoint_every` chunks, final.json (200-episode evaluation) and
-    curves.png."""
-    import jax
-    import numpy as np
-    from tqdm import tqdm
-
-    from jaxswarm.checkpoint import Checkpointer
-    from jaxswarm.plots import plot_curves
-    from jaxswarm.replay import buffer_bytes
-    from jaxswarm.train import (
-        best_policy,
-        config_from_dict,
-        config_to_dict,
-        make_evaluate,
-        make_reselect,
-        make_train,
-        select_best,
-    )
-
-    out = cfg.out
-    config_path = os.path.join(out, "config.json")
-    saved = config_to_dict(cfg)
-    saved.pop("resume")
-    if cfg.resume:
-        if not os.path.exists(config_path):
-            raise FileNotFoundError(f"--resume: no run in {out} (config.json missing)")
-        with open(config_path) as f:
-            previous = json.load(f)
-        previous.pop("resume", None)
-        config_from_dict(previous)  # validates the saved file
-        # where the run lives is not part of its config: a moved run directory resumes
-        diff = _differences(previous, json.loads(json.dumps(saved)), skip=("out",))
-        if diff:
-            raise ValueError(f"--resume: config differs from the run in {out}: {'; '.join(diff)}")
-    elif os.path.exists(config_path):
-        raise FileExistsError(f"{out} already holds a run; pass --resume or choose another --out")
-    os.makedirs(out, exist_ok=True)
-    _write_json(config_path, saved)
-
-    trainer = make_train(cfg)
-    seeds = np.arange(cfg.seed, cfg.seed + cfg.num_seeds)
-    keys = jax.vmap(jax.random.key)(seeds)
-    init = jax.jit(jax.vmap(trainer.init))
-    chunk = jax.jit(jax.vmap(trainer.chunk))
-    evaluate = jax.jit(jax.vmap(make_evaluate(trainer, cfg.eval_episodes)))
-    # only the selection's own fields come back: the rest of the state (the replay buffer) is
-    # not copied every chunk
-    fields = ("best", "best_score", "best_chunk")
-    select = jax.jit(
-        jax.vmap(
-            lambda ts, ev, c: {
-                k: getattr(select_best(ts, ev, c, cfg.select_score, cfg.select_targets), k)
-                for k in fields
-            },
-            in_axes=(0, 0, None),
-        )
-    )
-    reselect = jax.jit(jax.vmap(make_reselect(trainer, cfg.select_episodes)))
-    reselect_keys = jax.random.split(jax.random.key(cfg.seed + 30_000), cfg.num_seeds)
-    reselect_scores = reselect_rates = None
-    output = jax.vmap(best_policy) if cfg.select_best else (lambda ts: ts.policy)
-    state = init(keys)
-    ckpt = Checkpointer(out, keep=2)
-    start = 0
-    if cfg.resume and ckpt.latest_step() is not None:
-        start, state = ckpt.restore(state)
-    metrics_path = os.path.join(out, "metrics.jsonl")
-    _keep_records(metrics_path, start)
-    print(
-        f"jaxswarm train: {cfg.algo}, {cfg.num_seeds} seed(s), {cfg.num_chunks} chunks of "
-        f"{cfg.steps_per_chunk} env steps x {cfg.num_envs} envs; replay "
-        f"{buffer_bytes(state.buffer) / 2**20:.0f} MiB; out {out}"
-        + (f"; resuming after chunk {start}" if start else "")
-    )
-    total = cfg.num_chunks * cfg.steps_per_chunk * cfg.num_seeds
-    bar = tqdm(
-        total=total,
-        initial=start * cfg.steps_per_chunk * cfg.num_seeds,
-        unit="step",
-        unit_scale=True,
-        dynamic_ncols=True,
-        desc="env steps",
-    )
-    eval_key = jax.random.key(cfg.seed + 10_000)
-    t_start = time.perf_counter()
-    for c in range(start, cfg.num_chunks):
-        t0 = time.perf_counter()
-        state, metrics = chunk(state)
-        metrics = jax.device_get(metrics)
-        t_chunk = time.perf_counter() - t0
-        ev = evaluate(state, jax.random.split(jax.random.fold_in(eval_key, c), cfg.num_seeds))
-        if cfg.select_best:
-            state = state.replace(**select(state, ev, c + 1))
-            if cfg.select_candidates > 1 and c + 1 == cfg.num_chunks:
-                # before the last checkpoint, so that it holds the re-selected policy
-                state, reselect_scores, reselect_rates = reselect(state, reselect_keys)
-        ev = jax.device_get(ev)
-        with open(metrics_path, "a") as f:
-            for i, seed in enumerate(seeds):
-                record = {"chunk": c + 1, "seed": int(seed), "train_seconds": t_chunk}
-                record.update(_jsonable(_seed_slice(metrics, i)))
-                record.update(
-                    {
-                        f"eval_{name}_{k}": v
-                        for name, res in _jsonable(_seed_slice(ev, i)).items()
-                        for k, v in res.items()
-                    }
-                )
-                if cfg.select_best:
-                    record["best_chunk"] = int(np.asarray(state.best_chunk)[i, 0])
-                f.write(json.dumps(record) + "\n")
-        if (c + 1) % cfg.checkpoint_every == 0 or c + 1 == cfg.num_chunks:
-            ckpt.save(c + 1, state, output(state))
-        bar.update(cfg.steps_per_chunk * cfg.num_seeds)
-        bar.set_postfix(
-            win_pursuit=f"{float(np.mean(ev['pursuit']['win_rate'])):.2f}",
-            win_random=f"{float(np.mean(ev['random']['win_rate'])):.2f}",
-            critic=f"{float(np.mean(metrics['critic_loss'])):.3f}",
-        )
-    bar.close()
-    ckpt.wait()
-    elapsed = time.perf_counter() - t_start
-    final_keys = jax.random.split(jax.random.key(cfg.seed + 20_000), cfg.num_seeds)
-    final_eval = jax.jit(jax.vmap(make_evaluate(trainer, cfg.final_eval_episodes)))
-
-    def score(policy) -> dict:  # one compiled program for every policy of the run
-        return _jsonable(jax.device_get(final_eval(state.replace(policy=policy), final_keys)))
-
-    ev = score(output(state))
-    final = {
-        "env_steps": int(np.asarray(state.env_steps)[0]),
-        "updates": int(np.asarray(state.updates)[0]),
-        "seconds_this_session": elapsed,
-        "eval_episodes": cfg.final_eval_episodes,
-        "seeds": [int(s) for s in seeds],
-        "eval": ev,
-    }
-    # what selection and averaging changed: the other policies, on the same episodes
-    if cfg.select_best:
-        final["best_chunk"] = np.asarray(state.best_chunk)[:, 0].tolist()
-        final["best_score"] = np.asarray(state.best_score)[:, 0].tolist()
-        final["eval_last_policy"] = score(state.policy)
-    if cfg.select_best and cfg.select_candidates > 1:
-        final["candidates"] = {  # per seed, in the re-selection's order
-            "chunks": np.asarray(state.best_chunk).tolist(),
-            "chunk_scores": np.asarray(state.best_score).tolist(),
-            "select_episodes": cfg.select_episodes,
-            "select_score": cfg.select_score,
-            "select_targets": list(cfg.select_targets),
-            "select_scores": (
-                None if reselect_scores is None else np.asarray(reselect_scores).tolist()
-            ),
-            "select_win_rates": (
-                None if reselect_rates is None else _jsonable(jax.device_get(reselect_rates))
-            ),
-        }
-    if cfg.policy_average > 0:
-        final["eval_latest_actor"] = score(trainer.algo.policy_params(state.algo))
-    _write_json(os.path.join(out, "final.json"), final)
-    plot_curves(metrics_path, os.path.join(out, "curves.png"))
-    ckpt.close()
-    if cfg.select_best:
-        chunks = ", ".join(str(c) for c in np.atleast_1d(final["best_chunk"]))
-        print(f"selected policy (select_best): the policy after chunk {chunks}")
-        if "candidates" in final:
-            for i, seed in enumerate(seeds):
-                kept = ", ".join(str(c) for c in final["candidates"]["chunks"][i])
-                print(
-                    f"  seed {seed}: re-selected from chunks {kept} on "
-                    f"{cfg.select_episodes} episodes per reference policy"
-                )
-    for name in ("random", "pursuit", "opponent"):
-        rates = ", ".join(f"{r:.2f}" for r in np.atleast_1d(ev[name]["win_rate"]))
-        print(f"final win rate vs {name} ({cfg.final_eval_episodes} episodes, both sides): {rates}")
-        for other, what in (
-            ("eval_last_policy", "the last chunk's policy instead"),
-            ("eval_latest_actor", "the latest actor instead"),
-        ):
-            if other in final:
-                rates = np.atleast_1d(final[other][name]["win_rate"])
-                print(f"  {what}: " + ", ".join(f"{r:.2f}" for r in rates))
-    print(
-        f"run directory: {out} (config.json, metrics.jsonl, curves.png, final.json, checkpoints/)"
-    )
-    return final
-
-
-def _keep_records(path: str, last_chunk: int) -> None:
-    """Drops metrics of chunks after `last_chunk` (written before an interruption, but not
-    covered by a checkpoint), atomically."""
-    if not os.path.exists(path):
-        return
-    with open(path) as f:
-        lines = [line for line in f if line.strip() and json.loads(line)["chunk"] <= last_chunk]
-    tmp = path + ".tmp"
-    with open(tmp, "w") as f:
-        f.writelines(lines)
-    os.replace(tmp, path)
+    return run(config).final
 
 
 def parse_train_args(args: list[str]):
-    """`jaxswarm train` arguments: `--preset NAME` (see `jaxswarm.presets`; default "tuned")
-    picks the starting config, every other flag overrides a field of it."""
+    """`jaxswarm train` arguments: `--preset NAME` (see `jaxswarm.presets`; default "default",
+    `TrainConfig()`) picks the starting config, every other flag overrides a field of it."""
     from jaxswarm import presets
 
     parser = argparse.ArgumentParser(add_help=False, allow_abbrev=False, exit_on_error=False)
-    parser.add_argument("--preset", default=presets.DEFAULT_PRESET)
+    parser.add_argument("--preset", default="default")
     try:
         known, rest = parser.parse_known_args(args)
     except argparse.ArgumentError:
         raise ValueError(f"--preset needs a name: one of {sorted(presets.PRESETS)}") from None
     name = known.preset
     base = presets.preset(name)
-    description = f"Train (preset {name}; --preset paper or tuned, see jaxswarm.presets)."
+    description = (
+        f"Train by self-play (preset {name}; --preset default or paper, see jaxswarm.presets). "
+        "Writes config.json, metrics.jsonl, curves.png, final.json and checkpoints/ to --out."
+    )
     return tyro.cli(
         type(base), default=base, args=rest, prog="jaxswarm train", description=description
     )

@@ -14,7 +14,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxswarm.env import EnvParams, PursuitEvasion
-from jaxswarm.policies import Policy
+from jaxswarm.policies import REFERENCE_POLICIES, Policy
 from jaxswarm.rollout import play_episodes
 
 PolicyPair = tuple[Policy, Any]
@@ -83,3 +83,20 @@ def wilson_interval(successes: int, trials: int, z: float = 1.96) -> tuple[float
     centre = (p + z * z / (2 * trials)) / denom
     half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / denom
     return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def make_evaluate(env: PursuitEvasion, params: EnvParams, policy_fn: Policy, num_episodes: int):
+    """evaluate(policy_params, opponent_params, key) -> {rival: match counts}: a trained
+    policy (`policy_fn` with `policy_params`, greedy) against a frozen self-play opponent (the
+    same `policy_fn` with `opponent_params`) and the reference policies `pursuit` and `random`,
+    each `num_episodes` episodes, half a side; one compiled program for every policy scored."""
+
+    def evaluate(policy_params, opponent_params, key: chex.PRNGKey):
+        rivals = {
+            "opponent": (policy_fn, opponent_params),
+            "pursuit": (REFERENCE_POLICIES["pursuit"], None),
+            "random": (REFERENCE_POLICIES["random"], None),
+        }
+        return matches(env, params, (policy_fn, policy_params), rivals, key, num_episodes)
+
+    return evaluate

@@ -63,3 +63,12 @@ def jitted(env, method: str):
 
         _JITTED[key] = (env, jax.jit(getattr(env, method)))
     return _JITTED[key][1]
+
+
+def tiny_config(**changes):
+    """A training run small enough to compile and run in seconds: 2v2, 4 envs, 96-step chunks
+    (4 chunks), tiny networks; `changes` are dotted overrides ({"replay.prioritised": True})."""
+    from jaxswarm.config import override
+    from tests.tiny import TINY
+
+    return override(TINY, changes) if changes else TINY

@@ -1,18 +1,16 @@
-"""Algorithms on the shared trainer: each is an `Algorithm` built from its config."""
+"""Algorithms on the shared trainer: each is an `Algorithm` built by its config's `build`.
 
-from jaxswarm.algos.base import Algorithm, TeamBatch
+The registry of names is `jaxswarm.config.ALGORITHMS` (the algorithm sections of
+`TrainConfig`).
+"""
+
+from jaxswarm.algos.base import Algorithm, AlgorithmConfig, TeamBatch
 from jaxswarm.algos.mfac import MFACConfig, make_mfac
 from jaxswarm.algos.smfmarl import SMFMARLConfig, make_smfmarl
 
-# name -> (config class, builder(config, obs_dim, state_dim, team_size) -> Algorithm)
-ALGORITHMS = {
-    "smfmarl": (SMFMARLConfig, make_smfmarl),
-    "mfac": (MFACConfig, make_mfac),
-}
-
 __all__ = [
-    "ALGORITHMS",
     "Algorithm",
+    "AlgorithmConfig",
     "MFACConfig",
     "SMFMARLConfig",
     "TeamBatch",

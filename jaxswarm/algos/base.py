@@ -1,8 +1,9 @@
-"""What the trainer needs from an algorithm: a batch layout and four pure functions.
+"""What the trainer needs from an algorithm: a config that builds it, a batch layout and five
+pure functions.
 
-Every algorithm (SMFMARL and the baselines that plug in later) is an `Algorithm`: the trainer
-collects, stores and samples data the same way for all of them and never branches on which one
-it runs.
+Every algorithm (SMFMARL and the baselines that plug in later) is an `Algorithm` built by its
+`AlgorithmConfig`: the trainer collects, stores and samples data the same way for all of them
+and never branches on which one it runs.
 """
 
 from __future__ import annotations
@@ -19,6 +20,17 @@ def check_config(name: str, checks: list[tuple[bool, str]]) -> None:
     for ok, message in checks:
         if not ok:
             raise ValueError(f"{name}: {message}")
+
+
+class AlgorithmConfig:
+    """Base of every algorithm's frozen config dataclass: its fields are the algorithm's own
+    hyper-parameters (a section `--NAME.field` of `jaxswarm train`), validated in
+    `__post_init__`, and `build` makes the algorithm."""
+
+    def build(self, obs_dim: int, state_dim: int, team_size: int) -> Algorithm:
+        """The algorithm for camps of `team_size` agents with observations f32[obs_dim] and
+        flattened team-centric global states f32[state_dim]."""
+        raise NotImplementedError
 
 
 class TeamBatch(NamedTuple):
@@ -54,9 +66,9 @@ class Algorithm(NamedTuple):
     optimiser states).
 
     init(key) -> algo_state
-    act(policy_params, obs f32[..., N, obs_dim], key, sigma) -> actions f32[..., N, 2] with
-        exploration noise of scale sigma (the learner's and the frozen opponent's alike; a
-        scalar, or f32[..., 1, 1] for one scale per env)
+    act(policy_params, obs f32[..., N, obs_dim], key, progress) -> actions f32[..., N, 2]: the
+        exploring policy at `progress` (f32[], the fraction of the run's env steps done), the
+        learner's and the frozen opponents' alike; the algorithm owns its exploration
     update(algo_state, batch: TeamBatch, key) -> (algo_state, metrics dict, priorities f32[B])
     policy(policy_params, obs f32[N, obs_dim], key) -> actions f32[N, 2]: the greedy policy,
         in the same form as the reference policies of `jaxswarm.policies`

@@ -4,7 +4,7 @@ state layout, the actor, the optimisers, TD3's target smoothing and the Polyak s
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from typing import Any, NamedTuple
 
 import chex
@@ -14,19 +14,26 @@ import optax
 from flax import struct
 
 from jaxswarm import networks
+from jaxswarm.algos.base import AlgorithmConfig
 
 ACTION_DIM = 2
 
 
 @dataclasses.dataclass(frozen=True)
-class ActorCriticConfig:
-    """Hyper-parameters every deterministic actor-critic here shares (defaults of SPEC §2.4).
+class ActorCriticConfig(AlgorithmConfig):
+    """Hyper-parameters every deterministic actor-critic here shares. The defaults are the
+    settings that learn the 15v15 game (docs/design.md, "Defaults"); `jaxswarm.presets.paper`
+    has SPEC §2.4's (γ 0.99, 256-256 networks, one critic, raw observations).
 
     Attributes:
-        gamma: discount. tau: Polyak rate of the target networks.
-        actor_lr, critic_lr: Adam learning rates. grad_clip: global-norm clip of each update.
-        actor_hidden: widths of the actor's hidden layers. critic_hidden: widths of the
-            critic's hidden layers (SMFMARL's team view: its state encoder).
+        gamma: discount.
+        tau: Polyak rate of the target networks.
+        actor_lr: Adam learning rate of the actor.
+        critic_lr: Adam learning rate of the critic.
+        grad_clip: global-norm clip of each update's gradient.
+        actor_hidden: widths of the actor's hidden layers.
+        critic_hidden: widths of the critic's hidden layers (SMFMARL's team view: its state
+            encoder).
         action_l2: weight of the L2 penalty on the actor's pre-tanh outputs.
         egocentric: the actor and the critic's per-agent input read `networks.body_frame(o)`:
             the observation plus each slot's offset and bearing in the UAV's own frame.
@@ -34,22 +41,24 @@ class ActorCriticConfig:
             TD3); the actor follows the first critic.
         target_noise: std of the clipped (at 2.5 std) Gaussian noise on the target actor's
             actions (TD3's target policy smoothing); 0 disables.
-        lr_decay_updates: both learning rates fall linearly to 0 over this many updates (0:
-            constant). `TrainConfig.anneal_lr` sets it to the run's number of updates.
+        sigma_start: std of the Gaussian exploration noise on actions at the start of the
+            run, annealed linearly...
+        sigma_end: ...to this value at its end.
     """
 
-    gamma: float = 0.99
+    gamma: float = 0.95
     tau: float = 0.005
     actor_lr: float = 1e-4
     critic_lr: float = 5e-4
     grad_clip: float = 10.0
-    actor_hidden: tuple[int, ...] = (256, 256)
-    critic_hidden: tuple[int, ...] = (256, 256)
+    actor_hidden: tuple[int, ...] = (64, 64)
+    critic_hidden: tuple[int, ...] = (128, 128)
     action_l2: float = 1e-3
-    egocentric: bool = False
-    num_critics: int = 1
-    target_noise: float = 0.0
-    lr_decay_updates: int = 0
+    egocentric: bool = True
+    num_critics: int = 2
+    target_noise: float = 0.2
+    sigma_start: float = 0.2
+    sigma_end: float = 0.05
 
     def shared_checks(self) -> list[tuple[bool, str]]:
         """The (ok, message) checks of these fields, for a subclass's `check_config`."""
@@ -63,8 +72,12 @@ class ActorCriticConfig:
             (self.action_l2 >= 0, "action_l2 must be >= 0"),
             (self.num_critics in (1, 2), "num_critics must be 1 or 2"),
             (self.target_noise >= 0, "target_noise must be >= 0"),
-            (self.lr_decay_updates >= 0, "lr_decay_updates must be >= 0"),
+            (self.sigma_start >= 0 and self.sigma_end >= 0, "sigma_start/end must be >= 0"),
         ]
+
+    def sigma(self, progress: chex.Array) -> chex.Array:
+        """Exploration noise std at `progress` in [0, 1] of the run."""
+        return self.sigma_start + (self.sigma_end - self.sigma_start) * progress
 
 
 @struct.dataclass
@@ -80,7 +93,8 @@ class ActorCriticState:
 
 
 class DeterministicActor(NamedTuple):
-    """μ_θ(o) = tanh(MLP(o)): graphdef, init(key) -> params, policy and act as in `Algorithm`."""
+    """μ_θ(o) = tanh(MLP(o)): graphdef, init(key) -> params, policy and act as in `Algorithm`
+    (Gaussian noise of std `ActorCriticConfig.sigma(progress)`, clipped to [-1, 1])."""
 
     graphdef: Any
     init: Callable[[chex.PRNGKey], Any]
@@ -88,12 +102,12 @@ class DeterministicActor(NamedTuple):
     act: Callable[[Any, chex.Array, chex.PRNGKey, chex.Array], chex.Array]
 
 
-def deterministic_actor(
-    obs_dim: int, hidden: Sequence[int], egocentric: bool
-) -> DeterministicActor:
+def deterministic_actor(config: ActorCriticConfig, obs_dim: int) -> DeterministicActor:
     def make(key: chex.PRNGKey) -> networks.Actor:
         rngs = networks.Rngs(key)
-        return networks.Actor(obs_dim, hidden, ACTION_DIM, rngs=rngs, egocentric=egocentric)
+        return networks.Actor(
+            obs_dim, config.actor_hidden, ACTION_DIM, rngs=rngs, egocentric=config.egocentric
+        )
 
     graphdef, _ = networks.split(make(jax.random.key(0)))
 
@@ -101,27 +115,21 @@ def deterministic_actor(
         del key
         return jnp.tanh(networks.merge(graphdef, params)(obs))
 
-    def act(params, obs: chex.Array, key: chex.PRNGKey, sigma: chex.Array) -> chex.Array:
+    def act(params, obs: chex.Array, key: chex.PRNGKey, progress: chex.Array) -> chex.Array:
         a = policy(params, obs, key)
-        return jnp.clip(a + sigma * jax.random.normal(key, a.shape), -1.0, 1.0)
+        return jnp.clip(a + config.sigma(progress) * jax.random.normal(key, a.shape), -1.0, 1.0)
 
     return DeterministicActor(graphdef, lambda key: networks.split(make(key))[1], policy, act)
 
 
-def adam(lr: float, grad_clip: float, decay_updates: int = 0) -> optax.GradientTransformation:
-    """Adam after a global-norm clip of the gradient; with decay_updates > 0 the rate falls
-    linearly from lr to 0 over that many updates."""
-    if decay_updates > 0:
-        lr = optax.linear_schedule(lr, 0.0, decay_updates)
+def adam(lr: float, grad_clip: float) -> optax.GradientTransformation:
+    """Adam after a global-norm clip of the gradient."""
     return optax.chain(optax.clip_by_global_norm(grad_clip), optax.adam(lr))
 
 
 def optimisers(config: ActorCriticConfig) -> tuple[optax.GradientTransformation, ...]:
-    """(actor_tx, critic_tx) of a config's learning rates, clip and decay."""
-    return tuple(
-        adam(lr, config.grad_clip, config.lr_decay_updates)
-        for lr in (config.actor_lr, config.critic_lr)
-    )
+    """(actor_tx, critic_tx) of a config's learning rates and clip."""
+    return tuple(adam(lr, config.grad_clip) for lr in (config.actor_lr, config.critic_lr))
 
 
 def init_state(actor, critics: list, actor_tx, critic_tx) -> ActorCriticState:

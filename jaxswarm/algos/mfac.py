@@ -30,11 +30,14 @@ from jaxswarm.algos.common import ACTION_DIM
 
 @dataclasses.dataclass(frozen=True)
 class MFACConfig(common.ActorCriticConfig):
-    """MFAC hyper-parameters: those of `common.ActorCriticConfig` (the critic reads
-    `body_frame(o)` with `egocentric`)."""
+    """MFAC: the actor-critic hyper-parameters every deterministic actor here shares (the
+    critic reads `body_frame(o)` with `egocentric`)."""
 
     def __post_init__(self):
         check_config("mfac", self.shared_checks())
+
+    def build(self, obs_dim: int, state_dim: int, team_size: int) -> Algorithm:
+        return make_mfac(self, obs_dim, state_dim, team_size)
 
 
 def others_mean(actions: chex.Array, alive: chex.Array) -> chex.Array:
@@ -51,7 +54,7 @@ def make_mfac(config: MFACConfig, obs_dim: int, state_dim: int, team_size: int) 
     del state_dim, team_size
     nc = config.num_critics
 
-    actor = common.deterministic_actor(obs_dim, config.actor_hidden, config.egocentric)
+    actor = common.deterministic_actor(config, obs_dim)
     features = networks.body_frame if config.egocentric else (lambda obs: obs)
     width = networks.body_frame_dim(obs_dim) if config.egocentric else obs_dim
 

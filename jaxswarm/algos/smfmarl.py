@@ -1,18 +1,22 @@
 """SMFMARL: a deterministic actor with a Shapley mean-field critic (SPEC §2.2-2.3).
 
-Critic ("coalition TD", the default): the value v_φ(s, m, c) of every distinct sampled coalition
-(the N_alive + 1 prefixes of each of the K random orders, so each coalition counts once),
-computed from the buffer's actions, regresses onto one team target
-    y = R + γ (1 − terminated) v_φ̄(s′, ā′, N′_alive / N),
-ā′ the mean target-actor action of the alive agents. "sum_td" (the SQDDPG form) regresses the
-sum of the agents' Shapley credits (eq. 14) onto R + γ (1 − terminated) Σ_i Q̄^sh_i(s′, a′).
-"coalition_return" (an experiment) regresses each coalition onto its own members' rewards plus
-the target value of the same members at s′.
+Two views of a coalition's value, `SMFMARLConfig.critic_view`:
 
-Actor: maximise the mean over alive i and samples k of v_φ(s, (S_{k,i} + μ_θ(o_i)) / (n_{k,i} + 1),
-(n_{k,i} + 1) / N), S_{k,i} the sum of the teammates' current-policy actions over C_{k,i}, held
-fixed; plus a small L2 on the pre-tanh outputs. With the default `mean_field="embedding"` every
-action a_j above stands for the critic's learned feature φ(o_j, a_j).
+- "agent" (the default): the sum of its members' own values, each learnt from the member's own
+  reward (`jaxswarm.algos.smfmarl_agent`).
+- "team" (SPEC §2.3, this module): one value v_φ(s, m, c) of the team-centric state. Critic
+  ("coalition TD"): the value of every distinct sampled coalition (the N_alive + 1 prefixes of
+  each of the K random orders, so each coalition counts once), computed from the buffer's
+  actions, regresses onto one team target
+      y = R + γ (1 − terminated) v_φ̄(s′, ā′, N′_alive / N),
+  ā′ the mean target-actor item of the alive agents. "sum_td" (the SQDDPG form) regresses the
+  sum of the agents' Shapley credits (eq. 14) onto R + γ (1 − terminated) Σ_i Q̄^sh_i(s′, a′).
+  Actor: maximise the mean over alive i and samples k of
+  v_φ(s, (S_{k,i} + φ(o_i, μ_θ(o_i))) / (n_{k,i} + 1), (n_{k,i} + 1) / N), S_{k,i} the sum of
+  the teammates' current-policy items over C_{k,i}, held fixed; plus a small L2 on the pre-tanh
+  outputs. A coalition averages learned features φ(o_j, a_j) of its members' observations and
+  actions (with φ(o, a) = a it is eq. 13; with raw actions the critic cannot tell which agent
+  did what, docs/design.md).
 
 K = 0 is plain mean-field actor-critic: the one coalition of agent i is every other alive agent.
 """
@@ -35,54 +39,48 @@ from jaxswarm.algos.smfmarl_agent import make_smfmarl_agent
 
 @dataclasses.dataclass(frozen=True)
 class SMFMARLConfig(common.ActorCriticConfig):
-    """SMFMARL hyper-parameters (defaults of SPEC §2.4): those of `common.ActorCriticConfig`
-    and
+    """SMFMARL: the actor-critic hyper-parameters every deterministic actor here shares, then
+    its own.
 
     Attributes:
-        num_coalitions: K, coalition samples per transition and update (0: plain mean field).
-        critic_loss: "coalition_td" (default), "sum_td" (SQDDPG form) or "coalition_return".
-        head_width: width of the critic's hidden layer on [h, m, c].
-        mean_field: what a coalition's mean field averages. "action": its members' actions,
-            eq. 13 as written. "embedding" (default): learned features φ(o_j, a_j) of each
-            member's observation and action (f32[embed_dim]); with φ(o, a) = a it is eq. 13.
-            With raw actions the critic cannot tell which agent did what, and every agent's
-            actor gradient points the same way (see docs/design.md).
-        critic_view: "team" (default): one coalition value v(s, m, c) of the team state, as
-            above. "agent": a coalition's value is the sum of its members' own values
-            q(o_j, a_j, m_C, c_C), each learnt from the member's own reward
-            (`jaxswarm.algos.smfmarl_agent`; critic_loss, mean_field and embed_dim do not
-            apply, and num_coalitions 0 counts as 1).
-        member_weight: with the agent view, the weight of agent i's effect on the coalition's
-            members in its actor objective (1: the Shapley marginal, 0: its own value only).
-        critic_members: with the agent view, the critic regresses the value of every member of
-            each sampled coalition C_{k,i} ∪ i (True, K·N² terms a transition) or of agent i
-            alone (False, K·N terms: all that the actor reads when member_weight is 0).
+        num_coalitions: K, coalition samples per transition and update (0: plain mean field;
+            the agent view counts 0 as 1).
+        critic_view: "agent" (default): a coalition's value is the sum of its members' own
+            values q(o_j, a_j, m_C, c_C), each learnt from the member's own reward
+            (`jaxswarm.algos.smfmarl_agent`). "team": one coalition value v(s, m, c) of the
+            team state, learnt from the team reward (SPEC §2.3).
+        head_width: width of the critic's hidden layer on the coalition's mean field.
+        member_weight: agent view: the weight of agent i's effect on the coalition's members
+            in its actor objective (1: the Shapley marginal, 0: its own value only).
+        critic_loss: team view: "coalition_td" (default) or "sum_td" (the SQDDPG form).
+        embed_dim: team view: width of the learned member features φ(o_j, a_j) a coalition
+            averages.
     """
 
-    num_coalitions: int = 5
-    critic_loss: Literal["coalition_td", "coalition_return", "sum_td"] = "coalition_td"
-    head_width: int = 64
-    mean_field: Literal["action", "embedding"] = "embedding"
+    num_coalitions: int = 2
+    critic_view: Literal["team", "agent"] = "agent"
+    head_width: int = 32
+    member_weight: float = 0.0
+    critic_loss: Literal["coalition_td", "sum_td"] = "coalition_td"
     embed_dim: int = 16
-    critic_view: Literal["team", "agent"] = "team"
-    member_weight: float = 1.0
-    critic_members: bool = True
 
     def __post_init__(self):
         checks = [
             (self.num_coalitions >= 0, "num_coalitions must be >= 0"),
-            (
-                self.critic_loss in ("coalition_td", "coalition_return", "sum_td"),
-                "critic_loss must be coalition_td, coalition_return or sum_td",
-            ),
-            *self.shared_checks(),
-            (self.head_width >= 1, "head_width must be >= 1"),
-            (self.mean_field in ("action", "embedding"), "mean_field must be action or embedding"),
-            (self.embed_dim >= 1, "embed_dim must be >= 1"),
             (self.critic_view in ("team", "agent"), "critic_view must be team or agent"),
+            (self.head_width >= 1, "head_width must be >= 1"),
             (self.member_weight >= 0, "member_weight must be >= 0"),
+            (
+                self.critic_loss in ("coalition_td", "sum_td"),
+                "critic_loss must be coalition_td or sum_td",
+            ),
+            (self.embed_dim >= 1, "embed_dim must be >= 1"),
+            *self.shared_checks(),
         ]
         check_config("smfmarl", checks)
+
+    def build(self, obs_dim: int, state_dim: int, team_size: int) -> Algorithm:
+        return make_smfmarl(self, obs_dim, state_dim, team_size)
 
 
 def coalition_actor_values(value_fn, masks: chex.Array, actions: chex.Array) -> chex.Array:
@@ -106,9 +104,8 @@ def make_smfmarl(config: SMFMARLConfig, obs_dim: int, state_dim: int, team_size:
     n = team_size
     k = config.num_coalitions
     nc = config.num_critics
-    embed_dim = config.embed_dim if config.mean_field == "embedding" else 0
 
-    actor = common.deterministic_actor(obs_dim, config.actor_hidden, config.egocentric)
+    actor = common.deterministic_actor(config, obs_dim)
 
     def make_critic(key: chex.PRNGKey) -> networks.MeanFieldCritic:
         return networks.MeanFieldCritic(
@@ -118,7 +115,7 @@ def make_smfmarl(config: SMFMARLConfig, obs_dim: int, state_dim: int, team_size:
             ACTION_DIM,
             rngs=networks.Rngs(key),
             obs_dim=obs_dim,
-            embed_dim=embed_dim,
+            embed_dim=config.embed_dim,
             egocentric=config.egocentric,
         )
 
@@ -179,7 +176,7 @@ def make_smfmarl(config: SMFMARLConfig, obs_dim: int, state_dim: int, team_size:
         bootstrap = config.gamma * (1.0 - batch.terminated)
 
         def targets(params) -> chex.Array:
-            """y f32[B, P] of one target critic; the last column is the team target."""
+            """The team target y f32[B] of one target critic."""
             critic_t = networks.merge(critic_def, params)
             a_next = critic_t.items(batch.next_obs, a_next_raw)
             z_next = critic_t.encode(batch.next_state)  # once, for every value below
@@ -190,25 +187,9 @@ def make_smfmarl(config: SMFMARLConfig, obs_dim: int, state_dim: int, team_size:
             else:
                 mean_next, count_next = team_mean(a_next, batch.next_alive)
                 v_next = critic_t.head(z_next, mean_next, count_next / n)
-            y = batch.reward + bootstrap * v_next
-            if config.critic_loss != "coalition_return" or k == 0:
-                return y[:, None]
-            # each coalition's own return: its members' rewards, then the value of the same
-            # members (those still alive) under the target actor
-            weights = masks.astype(jnp.float32)  # [B, K, N, N]
-            r_coalition = jnp.einsum("bkij,bj->bki", weights, batch.agent_reward)
-            members_next = weights * batch.next_alive[:, None, None, :]
-            count_next = jnp.sum(members_next, -1)
-            mean_next = (
-                jnp.einsum("bkij,bjd->bkid", members_next, a_next)
-                / jnp.maximum(count_next, 1.0)[..., None]
-            )
-            v_coalition = critic_t.head(z_next[:, None, None, :], mean_next, count_next / n)
-            y_coalition = r_coalition + bootstrap[:, None, None] * v_coalition
-            return jnp.concatenate([y_coalition.reshape(y.shape[0], -1), y[:, None]], axis=-1)
+            return batch.reward + bootstrap * v_next
 
-        y_all = jax.lax.stop_gradient(jnp.min(jax.vmap(targets)(state.critic_target), axis=0))
-        y = y_all[:, -1]
+        y = jax.lax.stop_gradient(jnp.min(jax.vmap(targets)(state.critic_target), axis=0))
 
         # CRITIC
         def critic_loss(params):
@@ -222,7 +203,7 @@ def make_smfmarl(config: SMFMARLConfig, obs_dim: int, state_dim: int, team_size:
                 v_all = critic.head(z, mean_all, count_all / n)
             else:
                 v, valid = coalition_values(critic, z, masks, items, batch.alive)
-                per_transition = jnp.sum(valid * (v - y_all) ** 2, -1) / jnp.sum(valid, -1)
+                per_transition = jnp.sum(valid * (v - y[:, None]) ** 2, -1) / jnp.sum(valid, -1)
                 v_all = v[:, -1]
             loss = jnp.mean(batch.weights * per_transition)
             return loss, (z, v_all)

@@ -12,8 +12,8 @@ already there:
 
     v(C ∪ i) − v(C) = q(o_i, a_i, m⁺, c⁺) + Σ_{j ∈ C} [q(o_j, a_j, m⁺, c⁺) − q(o_j, a_j, m⁻, c⁻)].
 
-Critic: every member j of every sampled coalition C⁺_{k,i} = C_{k,i} ∪ {i} (with
-`critic_members False`, agent i alone) regresses q(o_j, a_j, m_C, c_C) (buffer actions) onto
+Critic: every member j of every sampled coalition C⁺_{k,i} = C_{k,i} ∪ {i} regresses
+q(o_j, a_j, m_C, c_C) (buffer actions) onto
 its own return
 y_j = r_j + γ (1 − terminated) alive′_j q̄(o′_j, ā′_j, m′, N′_alive/N), the bootstrap taken in the
 grand coalition of the target actor's actions at s′ (the minimum over target critics with
@@ -43,7 +43,7 @@ def make_smfmarl_agent(config, obs_dim: int, state_dim: int, team_size: int) -> 
     k = max(config.num_coalitions, 1)
     nc = config.num_critics
 
-    actor = common.deterministic_actor(obs_dim, config.actor_hidden, config.egocentric)
+    actor = common.deterministic_actor(config, obs_dim)
 
     def make_critic(key):
         return networks.MemberCritic(
@@ -98,15 +98,10 @@ def make_smfmarl_agent(config, obs_dim: int, state_dim: int, team_size: int) -> 
             critic = networks.merge(critic_def, params)
             p = critic.members(batch.obs, batch.actions)  # [B, N, H]
             f = critic.field_term(means, count / n)  # [B, K, N, H]
-            if config.critic_members:  # every member j of C_{k,i} ∪ i: [B, K, i, j]
-                q = critic.q(p[:, None, None, :, :], f[:, :, :, None, :])
-                err, weight = masks * (q - y[:, None, None, :]) ** 2, masks
-            else:  # agent i only: [B, K, i]
-                q = critic.q(p[:, None], f)
-                weight = jnp.broadcast_to(alive[:, None, :], q.shape)
-                err = weight * (q - y[:, None, :]) ** 2
-            axes = tuple(range(1, err.ndim))
-            per_transition = jnp.sum(err, axes) / jnp.maximum(jnp.sum(weight, axes), 1.0)
+            q = critic.q(p[:, None, None, :, :], f[:, :, :, None, :])  # member j: [B, K, i, j]
+            err = masks * (q - y[:, None, None, :]) ** 2
+            axes = (1, 2, 3)
+            per_transition = jnp.sum(err, axes) / jnp.maximum(jnp.sum(masks, axes), 1.0)
             loss = jnp.mean(batch.weights * per_transition)
             q_all = grand(critic, batch.obs, batch.actions, batch.alive)
             return loss, q_all

@@ -92,9 +92,8 @@ class PursuitEvasion:
         With probability `params.spawn_scatter` (one draw per episode; default 0) the episode
         starts scattered instead: every UAV at a uniform position in the square of
         SCATTER_EXTENT x the arena half-size (spawn_separation without an arena) about the
-        centre, with a uniform heading. A training option (exploring starts): every UAV then
-        meets the arena edge, empty radar and attacks from any side. The formation start's
-        random stream does not depend on it.
+        centre, with a uniform heading: an engagement that starts mid-fight, near the edge or
+        out of radar contact. The formation start's random stream does not depend on it.
         """
         base_pos, base_heading = self._formation(params)
         halves = engagement.random_halves(key, 3 * self.n_agents)

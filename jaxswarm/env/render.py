@@ -155,8 +155,11 @@ def save_animation(
     *,
     length: int | None = None,
     fps: int = 10,
+    every: int = 1,
+    dpi: int = 80,
 ) -> int:
-    """Writes a stacked trajectory (EnvState with a leading time axis) as a GIF.
+    """Writes a stacked trajectory (EnvState with a leading time axis) as a GIF of every
+    `every`-th step (the last one always shown), 6 x 6 inches at `dpi`.
 
     Returns:
         The number of frames written.
@@ -168,8 +171,9 @@ def save_animation(
     from matplotlib.animation import FuncAnimation, PillowWriter
 
     pos = np.asarray(states.pos)
-    frames = pos.shape[0] if length is None else min(pos.shape[0], length + 1)
-    fig, ax = plt.subplots(figsize=(6, 6), dpi=80)
+    steps = pos.shape[0] if length is None else min(pos.shape[0], length + 1)
+    frames = sorted(set(range(0, steps, max(every, 1))) | {steps - 1})
+    fig, ax = plt.subplots(figsize=(6, 6), dpi=dpi)
 
     def update(t):
         ax.clear()
@@ -179,4 +183,4 @@ def save_animation(
     anim = FuncAnimation(fig, update, frames=frames, blit=False)
     anim.save(path, writer=PillowWriter(fps=fps))
     plt.close(fig)
-    return frames
+    return len(frames)

@@ -12,16 +12,13 @@ import pytest
 
 from jaxswarm.algos import MFACConfig, SMFMARLConfig, TeamBatch, make_mfac, make_smfmarl
 
+pytestmark = pytest.mark.slow
+
 N, OBS, STATE, B = 4, 6, 10, 64
 FAST = dict(actor_hidden=(64,), critic_hidden=(64,), actor_lr=1e-3, critic_lr=1e-3)
 ALGOS = {
     "smfmarl": lambda: make_smfmarl(SMFMARLConfig(**FAST), OBS, STATE, N),
-    "smfmarl-coalition_return": lambda: make_smfmarl(
-        SMFMARLConfig(**FAST, critic_loss="coalition_return"), OBS, STATE, N
-    ),
-    "smfmarl-agent": lambda: make_smfmarl(
-        SMFMARLConfig(**FAST, critic_view="agent"), OBS, STATE, N
-    ),
+    "smfmarl-team": lambda: make_smfmarl(SMFMARLConfig(**FAST, critic_view="team"), OBS, STATE, N),
     "mfac": lambda: make_mfac(MFACConfig(**FAST), OBS, STATE, N),
 }
 
@@ -29,7 +26,7 @@ ALGOS = {
 def bandit_batch(algo, actor, key) -> TeamBatch:
     k_obs, k_act = jax.random.split(key)
     obs = jax.random.uniform(k_obs, (B, N, OBS), minval=-1, maxval=1)
-    actions = algo.act(actor, obs, k_act, 0.3)
+    actions = algo.act(actor, obs, k_act, 0.3)  # exploring, 30% into a run
     reward = -jnp.sum((actions - obs[..., :2]) ** 2, -1)
     alive = jnp.ones((B, N), bool)
     state = obs.reshape(B, -1)[:, :STATE]

@@ -8,10 +8,11 @@ import numpy as np
 import pytest
 
 from jaxswarm import networks
-from jaxswarm.algos import MFACConfig, common, make_mfac
+from jaxswarm.algos import MFACConfig, make_mfac
 from jaxswarm.algos.mfac import others_mean
 from tests.algos.test_smfmarl import (
     OBS,
+    PLAIN,
     STATE,
     B,
     N,
@@ -19,7 +20,7 @@ from tests.algos.test_smfmarl import (
     make_batch,
 )
 
-SMALL = MFACConfig(actor_hidden=(16,), critic_hidden=(16,), gamma=0.9)
+SMALL = MFACConfig(actor_hidden=(16,), critic_hidden=(16,), gamma=0.9, **PLAIN)
 
 
 @pytest.fixture(scope="module")
@@ -87,38 +88,3 @@ def test_config_validation():
         MFACConfig(tau=0.0)
     with pytest.raises(ValueError, match="mfac: num_critics"):
         MFACConfig(num_critics=3)
-
-
-def test_body_frame_gives_the_signed_bearing_of_each_slot():
-    """body_frame(o) appends each slot's (forward, left) offset and unit bearing in the UAV's
-    own frame, and the direction home; a target 45° to the left of the nose reads (1, 1)/√2."""
-    from jaxswarm.env.observation import OWN_DIM, SLOT_DIM
-    from jaxswarm.networks import body_frame, body_frame_dim
-
-    heading = 0.3
-    obs = np.zeros(OWN_DIM + 2 * SLOT_DIM, np.float32)
-    obs[2:6] = [np.sin(heading), np.cos(heading), 0.5, 0.0]  # at x = +L/2, heading 0.3 rad
-    angle = heading + np.pi / 4  # world direction of the target
-    obs[OWN_DIM : OWN_DIM + SLOT_DIM] = [0.2 * np.cos(angle), 0.2 * np.sin(angle), 0, 0, 0, 0.2, 1]
-    f = np.asarray(body_frame(jnp.asarray(obs)))
-    assert f.shape == (body_frame_dim(obs.size),)
-    np.testing.assert_allclose(f[: obs.size], obs)
-    ego = f[obs.size : obs.size + 8].reshape(2, 4)
-    np.testing.assert_allclose(ego[0], [0.2 / np.sqrt(2)] * 2 + [1 / np.sqrt(2)] * 2, atol=1e-6)
-    np.testing.assert_allclose(ego[1], 0.0)  # the empty slot
-    home = f[-2:]  # the centre lies at world direction π from here, 0.5 L away
-    np.testing.assert_allclose(home, [-0.5 * np.cos(heading), 0.5 * np.sin(heading)], atol=1e-6)
-
-
-def test_learning_rate_decays_linearly_to_zero():
-    """`lr_decay_updates`: with a constant gradient Adam's step is the rate itself, which falls
-    linearly from lr to 0 over the decay and stays there."""
-    tx = common.adam(0.1, 10.0, decay_updates=4)
-    params = jnp.ones(3)
-    opt = tx.init(params)
-    steps = []
-    for _ in range(6):
-        new, opt = common.apply(tx, jnp.ones(3), opt, params)
-        steps.append(float(jnp.max(jnp.abs(new - params))))
-        params = new
-    np.testing.assert_allclose(steps, [0.1, 0.075, 0.05, 0.025, 0.0, 0.0], rtol=1e-4, atol=1e-7)

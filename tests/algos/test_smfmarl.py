@@ -12,7 +12,12 @@ from jaxswarm.algos import SMFMARLConfig, TeamBatch, make_smfmarl
 from jaxswarm.algos.smfmarl import coalition_actor_values, team_mean
 
 N, OBS, STATE, B = 4, 6, 10, 8
-SMALL = SMFMARLConfig(actor_hidden=(16,), critic_hidden=(16,), head_width=8, embed_dim=4)
+# one critic, no target smoothing, raw observations: targets a test can compute by hand
+PLAIN = dict(egocentric=False, num_critics=1, target_noise=0.0)
+SMALL = SMFMARLConfig(
+    critic_view="team", actor_hidden=(16,), critic_hidden=(16,), head_width=8, embed_dim=4,
+    gamma=0.99, **PLAIN,
+)  # fmt: skip
 
 
 def make_batch(key, terminated=0.0, reward=1.0):
@@ -35,20 +40,13 @@ def make_batch(key, terminated=0.0, reward=1.0):
 
 @pytest.fixture(
     scope="module",
-    params=[
-        ("embedding", "coalition_td", 1),
-        ("action", "coalition_td", 1),
-        ("embedding", "coalition_return", 1),
-        ("embedding", "sum_td", 1),
-        ("embedding", "coalition_td", 2),
-    ],  # fmt: skip
+    params=[("coalition_td", 1), ("sum_td", 1), ("coalition_td", 2)],
     ids=lambda p: "-".join(map(str, p)),
 )
 def algo(request):
-    mean_field, critic_loss, num_critics = request.param
+    critic_loss, num_critics = request.param
     config = dataclasses.replace(
         SMALL,
-        mean_field=mean_field,
         critic_loss=critic_loss,
         num_critics=num_critics,
         target_noise=0.1 * (num_critics - 1),
@@ -81,33 +79,38 @@ def test_target_bootstraps_on_truncation_not_on_termination(algo):
 
 
 def test_hand_computed_target_and_priorities():
-    """K = 0, raw actions: y = R + γ v̄(s′, ā′, N′/N) and priority |y − v(s, ā, N/N)|."""
+    """K = 0: y = R + γ v̄(s′, m̄′, N′/N) and priority |y − v(s, m̄, N/N)|, m̄ the mean of the
+    alive agents' member features φ(o_j, a_j) (the target actor's actions at s′)."""
     from jaxswarm import networks
 
-    config = dataclasses.replace(SMALL, num_coalitions=0, mean_field="action", gamma=0.9)
+    config = dataclasses.replace(SMALL, num_coalitions=0, gamma=0.9)
     algo = make_smfmarl(config, OBS, STATE, N)
     state = algo.init(jax.random.key(0))
     batch = make_batch(jax.random.key(4), reward=0.7)
     _, metrics, priorities = jax.jit(algo.update)(state, batch, jax.random.key(5))
 
     critic_def, _ = networks.split(
-        networks.MeanFieldCritic(STATE, (16,), 8, 2, rngs=networks.Rngs(0))
+        networks.MeanFieldCritic(
+            STATE, (16,), 8, 2, rngs=networks.Rngs(0), obs_dim=OBS, embed_dim=4
+        )
     )
     first = lambda p: jax.tree.map(lambda x: x[0], p)  # critics are stacked (num_critics)
     target, critic = (
         networks.merge(critic_def, first(p)) for p in (state.critic_target, state.critic)
     )
     a_next = algo.policy(state.actor_target, batch.next_obs, None)
+    items_next = np.asarray(target.items(batch.next_obs, a_next))
+    items_now = np.asarray(critic.items(batch.obs, batch.actions))
     alive_next = np.asarray(batch.next_alive)
     for b in range(B):
         live = alive_next[b]
-        mean_next = np.asarray(a_next[b])[live].mean(0)
+        mean_next = items_next[b][live].mean(0)
         v_next = float(
             target(batch.next_state[b], jnp.asarray(mean_next), jnp.asarray(live.sum() / N))
         )
         y = 0.7 + 0.9 * v_next
         live_now = np.asarray(batch.alive[b])
-        mean_now = np.asarray(batch.actions[b])[live_now].mean(0)
+        mean_now = items_now[b][live_now].mean(0)
         v_now = float(
             critic(batch.state[b], jnp.asarray(mean_now), jnp.asarray(live_now.sum() / N))
         )
@@ -150,7 +153,7 @@ def test_critic_loss_decreases_on_a_fixed_batch(algo):
 
 
 def test_k0_is_plain_mean_field():
-    config = dataclasses.replace(SMALL, num_coalitions=0, mean_field="action")
+    config = dataclasses.replace(SMALL, num_coalitions=0)
     algo = make_smfmarl(config, OBS, STATE, N)
     state = algo.init(jax.random.key(0))
     batch = make_batch(jax.random.key(10), terminated=1.0, reward=0.5)

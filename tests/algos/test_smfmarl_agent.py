@@ -11,6 +11,7 @@ from jaxswarm import networks
 from jaxswarm.algos import SMFMARLConfig, make_smfmarl
 from tests.algos.test_smfmarl import (
     OBS,
+    PLAIN,
     STATE,
     B,
     N,
@@ -19,8 +20,9 @@ from tests.algos.test_smfmarl import (
 )
 
 SMALL = SMFMARLConfig(
-    actor_hidden=(16,), critic_hidden=(16,), head_width=8, critic_view="agent", gamma=0.9
-)
+    actor_hidden=(16,), critic_hidden=(16,), head_width=8, critic_view="agent", gamma=0.9,
+    member_weight=1.0, **PLAIN,
+)  # fmt: skip
 
 
 @pytest.fixture(scope="module")
@@ -84,25 +86,3 @@ def test_member_weight_scales_only_the_members_term(built):
     members = objective[1.0] - objective[0.0]
     assert abs(members) > 1e-6
     np.testing.assert_allclose(objective[2.0], objective[0.0] + 2 * members, rtol=1e-4, atol=1e-6)
-
-
-def test_own_term_critic_equals_all_members_when_coalitions_have_one_member(built):
-    """With `critic_members False` agent i regresses only its own value in C_{k,i} ∪ i; with
-    one alive agent every such coalition is {i}, so both losses agree, and they differ once
-    the coalitions have other members."""
-    _, state, _ = built
-    own_config = dataclasses.replace(SMALL, critic_members=False)
-    own = jax.jit(make_smfmarl(own_config, OBS, STATE, N).update)
-    members = jax.jit(make_smfmarl(SMALL, OBS, STATE, N).update)
-    batch = make_batch(jax.random.key(8), reward=1.5)
-    loss = lambda update, b: float(update(state, b, jax.random.key(9))[1]["critic_loss"])
-    single = jnp.zeros((B, N), bool).at[:, 0].set(True)
-    lone = batch._replace(alive=single, next_alive=single)
-    np.testing.assert_allclose(loss(own, lone), loss(members, lone), rtol=1e-6)
-    assert abs(loss(own, batch) - loss(members, batch)) > 1e-4 * loss(members, batch)
-
-
-def test_own_term_critic_fits_a_fixed_batch(built):
-    _, state, _ = built
-    config = dataclasses.replace(SMALL, critic_lr=3e-3, critic_members=False)
-    assert_critic_fits_a_fixed_batch(make_smfmarl(config, OBS, STATE, N), state, 5)

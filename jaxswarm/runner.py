@@ -1,0 +1,311 @@
+"""`jaxswarm.run`: a whole training run, as `jaxswarm train` runs it.
+
+    result = jaxswarm.run(TrainConfig(total_env_steps=400_000, out="runs/quick"))
+    result.final["eval"]["random"]["win_rate"]   # what final.json holds
+    policy, params = result.policy()             # the output policy, as `load_policy` gives
+
+A run initialises (or, with `resume`, restores) the train state of every seed, then per chunk:
+the compiled collect-and-learn chunk (`jaxswarm.train`), an evaluation against the frozen
+opponent and the reference policies, the selection of candidates (`jaxswarm.selection`), one
+line per seed in `metrics.jsonl`, and every `checkpoint_every` chunks an orbax checkpoint. At
+the end: the re-selection among the kept candidates, the final evaluation of the output policy
+on fresh episodes, `final.json` and `curves.png`. This module does the run's file I/O; every
+file is written atomically or appended line by line, so an interrupted run leaves no
+half-written file and resumes exactly from its last checkpoint.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import time
+from collections.abc import Callable
+from typing import Any
+
+import jax
+import numpy as np
+
+from jaxswarm import opponents, selection
+from jaxswarm.checkpoint import Checkpointer
+from jaxswarm.config import TrainConfig, config_from_dict, config_to_dict
+from jaxswarm.evaluate import make_evaluate
+from jaxswarm.train import Trainer, TrainState, make_train
+
+FILES = ("config.json", "metrics.jsonl", "curves.png", "final.json", "checkpoints/")
+
+
+@dataclasses.dataclass(frozen=True)
+class RunResult:
+    """What a run leaves: its directory's `final.json` as a dict, the final train state and
+    the output policy's params (seeds on a leading axis of both)."""
+
+    config: TrainConfig
+    final: dict
+    state: TrainState
+    policy_params: Any
+    policy_fn: Callable
+
+    def policy(self, seed_index: int = 0) -> tuple[Callable, Any]:
+        """(policy_fn, params) of one seed's output policy, like `jaxswarm.load_policy`."""
+        return self.policy_fn, jax.tree.map(lambda x: x[seed_index], self.policy_params)
+
+
+class _Programs:
+    """The compiled functions of a run, each vmapped over seeds."""
+
+    def __init__(self, trainer: Trainer):
+        config, algo = trainer.config, trainer.algo
+        how = config.select.score
+        ev = lambda n: make_evaluate(trainer.env, trainer.params, algo.policy, n)
+        evaluate, final = ev(config.select.eval_episodes), ev(config.select.final_eval_episodes)
+        self.init = jax.jit(jax.vmap(trainer.init))
+        self.chunk = jax.jit(jax.vmap(trainer.chunk))
+        self.evaluate = jax.jit(
+            jax.vmap(
+                lambda a, pool, key: evaluate(algo.policy_params(a), opponents.latest(pool), key)
+            )
+        )
+        self.final = jax.jit(jax.vmap(lambda p, pool, key: final(p, opponents.latest(pool), key)))
+
+        def keep(cands, algo_state, ev, chunk):
+            value = selection.score(selection.reference_win_rates(ev), how)
+            return selection.keep(cands, algo.policy_params(algo_state), value, chunk)
+
+        self.keep = jax.jit(jax.vmap(keep, in_axes=(0, 0, 0, None)))
+        reselect = selection.make_reselect(
+            trainer.env, trainer.params, algo.policy, how, config.select.final_eval_episodes
+        )
+        self.reselect = jax.jit(jax.vmap(reselect))
+        if config.select.candidates == 0:
+            self.output = jax.vmap(trainer.policy)
+        else:
+            self.output = jax.vmap(lambda ts: selection.best(ts.candidates))
+
+
+def run(config: TrainConfig, progress: bool = True) -> RunResult:
+    """Runs (or with `config.resume`, continues) the training run of `config` in `config.out`
+    and returns its result; `progress` shows a progress bar and a summary on the terminal.
+
+    Raises FileExistsError when `out` already holds a run (and `resume` is off),
+    FileNotFoundError when `resume` finds no run, and ValueError when the run there has another
+    config or its checkpoint does not match.
+    """
+    _open_run_dir(config)
+    trainer = make_train(config)
+    programs = _Programs(trainer)
+    seeds = np.arange(config.seed, config.seed + config.num_seeds)
+    state = programs.init(jax.vmap(jax.random.key)(seeds))
+    ckpt = Checkpointer(config.out, keep=2)
+    try:
+        start = 0
+        if config.resume and ckpt.latest_step() is not None:
+            start, state = ckpt.restore(state)
+        metrics_path = os.path.join(config.out, "metrics.jsonl")
+        _keep_records(metrics_path, start)
+        if progress:
+            print(_header(config, state, start))
+        state, reselected, seconds = _loop(config, programs, ckpt, state, start, progress)
+        ckpt.wait()
+        final = _finish(config, trainer, programs, state, reselected, seconds)
+    finally:
+        ckpt.close()
+    from jaxswarm.plots import plot_curves
+
+    plot_curves(metrics_path, os.path.join(config.out, "curves.png"))
+    if progress:
+        print(_summary(config, final))
+    return RunResult(config, final, state, programs.output(state), trainer.algo.policy)
+
+
+def _loop(config, programs: _Programs, ckpt: Checkpointer, state, start: int, progress: bool):
+    """The chunks after `start`: train, evaluate, select, record, checkpoint. Returns the
+    state, the re-selection's (scores, win rates) if it ran here, and the loop's seconds."""
+    from tqdm import tqdm
+
+    seeds, steps = config.num_seeds, config.steps_per_chunk
+    bar = tqdm(
+        total=config.num_chunks * steps * seeds,
+        initial=start * steps * seeds,
+        unit="step",
+        unit_scale=True,
+        dynamic_ncols=True,
+        desc="env steps",
+        disable=not progress,
+    )
+    eval_key = jax.random.key(config.seed + 10_000)
+    reselect_keys = jax.random.split(jax.random.key(config.seed + 30_000), seeds)
+    reselected = None
+    t_start = time.perf_counter()
+    for c in range(start, config.num_chunks):
+        t0 = time.perf_counter()
+        state, metrics = programs.chunk(state)
+        metrics = jax.device_get(metrics)
+        t_chunk = time.perf_counter() - t0
+        keys = jax.random.split(jax.random.fold_in(eval_key, c), seeds)
+        ev = programs.evaluate(state.algo, state.opponents, keys)
+        if config.select.candidates:
+            state = state.replace(candidates=programs.keep(state.candidates, state.algo, ev, c + 1))
+            if config.select.candidates > 1 and c + 1 == config.num_chunks:
+                # before the last checkpoint, so that it holds the re-selected order
+                cands, *reselected = programs.reselect(state.candidates, reselect_keys)
+                state = state.replace(candidates=cands)
+        ev = jax.device_get(ev)
+        _append_records(config, c + 1, t_chunk, metrics, ev, state)
+        if (c + 1) % config.checkpoint_every == 0 or c + 1 == config.num_chunks:
+            ckpt.save(c + 1, state, programs.output(state))
+        bar.update(steps * seeds)
+        bar.set_postfix(
+            win_pursuit=f"{float(np.mean(ev['pursuit']['win_rate'])):.2f}",
+            win_random=f"{float(np.mean(ev['random']['win_rate'])):.2f}",
+            critic=f"{float(np.mean(metrics['critic_loss'])):.3f}",
+        )
+    bar.close()
+    return state, reselected, time.perf_counter() - t_start
+
+
+def _finish(config, trainer, programs: _Programs, state, reselected, seconds: float) -> dict:
+    """The final evaluation and `final.json` (its contents are returned)."""
+    keys = jax.random.split(jax.random.key(config.seed + 20_000), config.num_seeds)
+    score = lambda p: _jsonable(jax.device_get(programs.final(p, state.opponents, keys)))
+    final = {
+        "env_steps": int(np.asarray(state.env_steps)[0]),
+        "updates": int(np.asarray(state.updates)[0]),
+        "seconds_this_session": seconds,
+        "eval_episodes": config.select.final_eval_episodes,
+        "seeds": list(range(config.seed, config.seed + config.num_seeds)),
+        "eval": score(programs.output(state)),
+    }
+    cands = state.candidates
+    if config.select.candidates:
+        # what selection changed: the last chunk's policy on the same episodes
+        final["output_chunk"] = np.asarray(cands.chunk)[:, 0].tolist()
+        final["eval_last_policy"] = score(jax.vmap(trainer.policy)(state))
+    if config.select.candidates > 1:
+        if reselected is None:  # resumed after the last checkpoint: the same episodes again
+            keys_r = jax.random.split(jax.random.key(config.seed + 30_000), config.num_seeds)
+            _, *reselected = programs.reselect(cands, keys_r)
+        scores, rates = reselected
+        final["candidates"] = {  # per seed, in the re-selection's order
+            "chunks": np.asarray(cands.chunk).tolist(),
+            "chunk_scores": np.asarray(cands.score).tolist(),
+            "score": config.select.score,
+            "reselect_episodes": config.select.final_eval_episodes,
+            "reselect_scores": np.asarray(scores).tolist(),
+            "reselect_win_rates": _jsonable(jax.device_get(rates)),
+        }
+    write_json(os.path.join(config.out, "final.json"), final)
+    return final
+
+
+def _open_run_dir(config: TrainConfig) -> None:
+    """Creates the run directory with its config.json, or checks the one there on resume."""
+    path = os.path.join(config.out, "config.json")
+    saved = config_to_dict(config)
+    saved.pop("resume")
+    if config.resume:
+        if not os.path.exists(path):
+            raise FileNotFoundError(f"--resume: no run in {config.out} (config.json missing)")
+        with open(path) as f:
+            previous = json.load(f)
+        previous.pop("resume", None)
+        config_from_dict(previous)  # validates the saved file
+        # where the run lives is not part of its config: a moved run directory resumes
+        diff = _differences(previous, json.loads(json.dumps(saved)), skip=("out",))
+        if diff:
+            raise ValueError(
+                f"--resume: config differs from the run in {config.out}: {'; '.join(diff)}"
+            )
+    elif os.path.exists(path):
+        raise FileExistsError(
+            f"{config.out} already holds a run; pass --resume or choose another --out"
+        )
+    os.makedirs(config.out, exist_ok=True)
+    write_json(path, saved)
+
+
+def _differences(run: dict, given: dict, prefix: str = "", skip: tuple = ()) -> list[str]:
+    """'field: run X, given Y' for each (nested, dotted) field whose values differ."""
+    diff = []
+    for k in sorted((set(run) | set(given)) - set(skip)):
+        a, b = run.get(k), given.get(k)
+        if isinstance(a, dict) and isinstance(b, dict):
+            diff += _differences(a, b, f"{prefix}{k}.")
+        elif a != b:
+            diff.append(f"{prefix}{k}: run {a!r}, given {b!r}")
+    return diff
+
+
+def _append_records(config, chunk: int, seconds: float, metrics, ev, state) -> None:
+    """One metrics.jsonl line per seed for this chunk."""
+    lines = []
+    for i, seed in enumerate(range(config.seed, config.seed + config.num_seeds)):
+        record = {"chunk": chunk, "seed": seed, "train_seconds": seconds}
+        record.update(_jsonable(_seed_slice(metrics, i)))
+        for name, res in _jsonable(_seed_slice(ev, i)).items():
+            record.update({f"eval_{name}_{k}": v for k, v in res.items()})
+        if config.select.candidates:
+            record["best_chunk"] = int(np.asarray(state.candidates.chunk)[i, 0])
+        lines.append(json.dumps(record) + "\n")
+    with open(os.path.join(config.out, "metrics.jsonl"), "a") as f:
+        f.writelines(lines)
+
+
+def _keep_records(path: str, last_chunk: int) -> None:
+    """Drops metrics of chunks after `last_chunk` (written before an interruption, but not
+    covered by a checkpoint), atomically."""
+    if not os.path.exists(path):
+        return
+    with open(path) as f:
+        lines = [line for line in f if line.strip() and json.loads(line)["chunk"] <= last_chunk]
+    tmp = path + ".tmp"
+    with open(tmp, "w") as f:
+        f.writelines(lines)
+    os.replace(tmp, path)
+
+
+def write_json(path: str, data: dict) -> None:
+    """Writes JSON atomically: a reader never sees a half-written file."""
+    tmp = path + ".tmp"
+    with open(tmp, "w") as f:
+        json.dump(data, f, indent=2)
+    os.replace(tmp, path)
+
+
+def _jsonable(tree) -> dict:
+    return {
+        k: _jsonable(v) if isinstance(v, dict) else np.asarray(v).tolist() for k, v in tree.items()
+    }
+
+
+def _seed_slice(tree, i: int) -> dict:
+    return {k: _seed_slice(v, i) if isinstance(v, dict) else v[i] for k, v in tree.items()}
+
+
+def _header(config: TrainConfig, state, start: int) -> str:
+    from jaxswarm.replay import buffer_bytes
+
+    mib = buffer_bytes(state.buffer) / 2**20
+    return (
+        f"jaxswarm train: {config.algo}, {config.num_seeds} seed(s), {config.num_chunks} chunks "
+        f"of {config.steps_per_chunk} env steps x {config.collect.num_envs} envs; replay "
+        f"{mib:.0f} MiB; out {config.out}" + (f"; resuming after chunk {start}" if start else "")
+    )
+
+
+def _summary(config: TrainConfig, final: dict) -> str:
+    lines = []
+    if "output_chunk" in final:
+        chunks = ", ".join(str(c) for c in final["output_chunk"])
+        how = "re-selected" if "candidates" in final else "best-evaluated"
+        lines.append(f"output policy ({how}): the policy after chunk {chunks}")
+    for name in ("random", "pursuit", "opponent"):
+        rates = ", ".join(f"{r:.3f}" for r in np.atleast_1d(final["eval"][name]["win_rate"]))
+        lines.append(f"final win rate vs {name} ({final['eval_episodes']} episodes): {rates}")
+        if "eval_last_policy" in final:
+            last = np.atleast_1d(final["eval_last_policy"][name]["win_rate"])
+            lines.append(
+                "  the last chunk's policy instead: " + ", ".join(f"{r:.3f}" for r in last)
+            )
+    lines.append(f"run directory: {config.out} ({', '.join(FILES)})")
+    return "\n".join(lines)

@@ -1,0 +1,90 @@
+"""The run's configuration: sections, validation, JSON round trip, dotted overrides, CLI."""
+
+import dataclasses
+
+import pytest
+
+from jaxswarm.config import (
+    ALGORITHMS,
+    TrainConfig,
+    config_from_dict,
+    config_to_dict,
+    override,
+)
+from tests.tiny import TINY
+
+
+def test_round_trip_through_json_dicts():
+    import json
+
+    assert config_from_dict(json.loads(json.dumps(config_to_dict(TINY)))) == TINY
+    assert config_from_dict({}) == TrainConfig()  # missing fields take their defaults
+
+
+def test_override_by_dotted_name():
+    config = override(TINY, {"replay.batch_size": 16, "smfmarl.head_width": 5, "seed": 3})
+    assert (config.replay.batch_size, config.smfmarl.head_width, config.seed) == (16, 5, 3)
+    assert (
+        dataclasses.replace(config, seed=TINY.seed, replay=TINY.replay, smfmarl=TINY.smfmarl)
+        == TINY
+    )
+    for bad in ("replay.batch", "nothing", "seed.value"):
+        with pytest.raises(ValueError, match="unknown config field"):
+            override(TINY, {bad: 1})
+
+
+@pytest.mark.parametrize(
+    "changes, message",
+    [
+        ({"collect.num_envs": 3}, "collect: num_envs must be even"),
+        ({"algo": "dqn"}, "train: algo must be one of"),
+        ({"env.advantage_range": -1.0}, "env: advantage_range"),
+        ({"selfplay.exploring_starts": 1.5}, "selfplay: exploring_starts"),
+        ({"selfplay.pool": 4}, "selfplay.pool must divide"),
+        ({"select.candidates": -1}, "select: candidates"),
+        ({"select.final_eval_episodes": 3}, "select: final_eval_episodes must be even"),
+        ({"select.score": "max"}, "select: score must be one of"),
+        ({"replay.buffer_size": 16}, "replay.buffer_size must hold"),
+        ({"smfmarl.gamma": 1.0}, "smfmarl: gamma"),
+        ({"learning_rate": 1.0}, "unknown config field"),
+    ],
+)
+def test_bad_values_name_the_field(changes, message):
+    with pytest.raises(ValueError, match=message):
+        override(TINY, changes)
+
+
+def test_every_algorithm_section_is_registered_and_builds():
+    assert sorted(ALGORITHMS) == ["mfac", "smfmarl"]
+    for name, cls in ALGORITHMS.items():
+        assert isinstance(getattr(TrainConfig(), name), cls)
+        algo = getattr(TINY, name).build(obs_dim=20, state_dim=28, team_size=2)
+        assert callable(algo.update) and callable(algo.policy)
+
+
+def test_help_has_fewer_than_30_fields_before_the_algorithm_sections():
+    sections = [f for f in dataclasses.fields(TrainConfig) if f.name not in ALGORITHMS]
+    count = 0
+    for f in sections:
+        value = getattr(TrainConfig(), f.name)
+        count += len(dataclasses.fields(value)) if dataclasses.is_dataclass(value) else 1
+    assert count < 30, count
+
+
+def test_the_cli_parses_sections_and_presets():
+    from jaxswarm.cli import parse_train_args
+    from jaxswarm.presets import paper
+    from tests.tiny import TINY_ARGS
+
+    assert parse_train_args([]) == TrainConfig()
+    assert parse_train_args(TINY_ARGS) == TINY
+    assert parse_train_args(["--preset", "paper"]) == paper() != TrainConfig()
+    cfg = parse_train_args(
+        ["--replay.batch-size", "32", "--preset=paper", "--smfmarl.num-coalitions", "3"]
+    )
+    assert (cfg.replay.batch_size, cfg.smfmarl.num_coalitions, cfg.smfmarl.critic_view) == (
+        32,
+        3,
+        "team",
+    )
+    assert parse_train_args(["--algo", "mfac", "--mfac.gamma", "0.9"]).mfac.gamma == 0.9

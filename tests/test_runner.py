@@ -1,0 +1,128 @@
+"""`jaxswarm.run` end to end on the tiny config: files, selection, resume, refusals, and the
+same result through Python and through `jaxswarm train`."""
+
+import json
+import os
+import shutil
+
+import jax
+import numpy as np
+import pytest
+
+import jaxswarm
+from jaxswarm.cli import main
+from tests.helpers import tiny_config
+from tests.tiny import TINY_ARGS
+
+pytestmark = pytest.mark.slow
+TIMING = ("seconds_this_session",)
+
+
+@pytest.fixture(scope="module")
+def result(tmp_path_factory):
+    out = tmp_path_factory.mktemp("runs") / "python"
+    config = tiny_config(out=str(out), checkpoint_every=3)
+    return out, config, jaxswarm.run(config, progress=False)
+
+
+def records_of(out):
+    return [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
+
+
+def without_timing(final):
+    return {k: v for k, v in final.items() if k not in TIMING}
+
+
+def test_a_run_writes_its_files_as_it_goes(result):
+    out, config, res = result
+    assert sorted(os.listdir(out / "checkpoints")) == ["3", "4"]  # every 3rd chunk, and the last
+    for name in ("config.json", "metrics.jsonl", "curves.png", "final.json"):
+        assert (out / name).stat().st_size > 0, name
+    assert json.loads((out / "final.json").read_text()) == res.final
+    records = records_of(out)
+    assert [r["chunk"] for r in records] == [1, 2, 3, 4]
+    assert [r["env_steps"] for r in records] == [96, 192, 288, 384]
+    assert {"eval_pursuit_win_rate", "eval_random_win_rate", "eval_opponent_win_rate",
+            "critic_loss", "best_chunk"} <= set(records[0])  # fmt: skip
+    assert res.final["env_steps"] == 384 and res.final["eval_episodes"] == 4
+
+
+def test_selection_keeps_the_best_chunks_and_reselects_on_fresh_episodes(result):
+    out, config, res = result
+    records = records_of(out)
+    scores = [min(r["eval_random_win_rate"], r["eval_pursuit_win_rate"]) for r in records]
+    # the running best after each chunk, later chunks winning ties
+    for c, record in enumerate(records[:-1]):
+        best = max(range(c + 1), key=lambda i: (scores[i], i))
+        assert record["best_chunk"] == best + 1
+    top = sorted(range(4), key=lambda i: (scores[i], i), reverse=True)[:2]
+    cands = res.final["candidates"]
+    assert sorted(cands["chunks"][0]) == sorted(i + 1 for i in top)
+    rates = cands["reselect_win_rates"]
+    worst = np.minimum(rates["random"][0], rates["pursuit"][0])
+    np.testing.assert_allclose(worst, cands["reselect_scores"][0], atol=1e-6)
+    assert cands["reselect_scores"][0][0] >= cands["reselect_scores"][0][1]
+    assert res.final["output_chunk"] == [cands["chunks"][0][0]] == [records[-1]["best_chunk"]]
+    assert set(res.final["eval_last_policy"]) == set(res.final["eval"]) == {
+        "opponent", "pursuit", "random"}  # fmt: skip
+
+
+def test_the_output_policy_is_what_load_policy_reads(result):
+    out, config, res = result
+    policy, params = jaxswarm.load_policy(str(out))
+    fn, own = res.policy()
+    for a, b in zip(jax.tree.leaves(params), jax.tree.leaves(own)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    obs = jax.random.normal(jax.random.key(0), (2, res.state.obs.shape[-1]))
+    actions = policy(params, obs, jax.random.key(1))
+    assert actions.shape == (2, 2) and np.all(np.abs(np.asarray(actions)) <= 1)
+
+
+def test_the_cli_gives_the_same_run(result, tmp_path):
+    out, config, res = result
+    cli_out = tmp_path / "cli"
+    assert main(["train", *TINY_ARGS, "--checkpoint-every", "3", "--out", str(cli_out)]) == 0
+    final = json.loads((cli_out / "final.json").read_text())
+    assert without_timing(final) == without_timing(res.final)
+    saved = json.loads((cli_out / "config.json").read_text())
+    assert saved == {**json.loads((out / "config.json").read_text()), "out": str(cli_out)}
+
+
+def test_resume_replays_from_the_last_checkpoint_exactly(result, tmp_path):
+    out, config, res = result
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    shutil.rmtree(copy / "checkpoints" / "4")  # as if killed while writing the last one
+    (copy / "final.json").unlink()
+    resumed = jaxswarm.run(tiny_config(out=str(copy), checkpoint_every=3, resume=True), False)
+    assert without_timing(resumed.final) == without_timing(res.final)
+    assert [r["chunk"] for r in records_of(copy)] == [1, 2, 3, 4]
+    for a, b in zip(jax.tree.leaves(res.policy_params), jax.tree.leaves(resumed.policy_params)):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)
+
+
+def test_resume_after_the_last_checkpoint_records_the_reselection(result, tmp_path):
+    """Killed after the last checkpoint, before final.json: nothing left to train, and the
+    record is the uninterrupted run's, the re-selection's scores included."""
+    out, config, res = result
+    copy = tmp_path / "late"
+    shutil.copytree(out, copy)
+    (copy / "final.json").unlink()
+    resumed = jaxswarm.run(tiny_config(out=str(copy), checkpoint_every=3, resume=True), False)
+    assert without_timing(resumed.final) == without_timing(res.final)
+
+
+def test_a_run_directory_is_never_overwritten_and_resumes_only_with_its_config(result, tmp_path):
+    out, config, res = result
+    with pytest.raises(FileExistsError, match="already holds a run"):
+        jaxswarm.run(config, progress=False)
+    moved = tmp_path / "moved"
+    shutil.copytree(out, moved)
+    other = tiny_config(out=str(moved), resume=True, **{"replay.batch_size": 16})
+    with pytest.raises(ValueError) as err:
+        jaxswarm.run(other, progress=False)
+    # each differing field, nested ones dotted, and not the directory (a moved run resumes)
+    assert str(err.value).endswith(
+        ": checkpoint_every: run 3, given 5; replay.batch_size: run 8, given 16"
+    )
+    assert (moved / "metrics.jsonl").read_text() == (out / "metrics.jsonl").read_text()
