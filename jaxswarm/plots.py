@@ -13,6 +13,7 @@ def plot_curves(metrics_path: str, out_path: str) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import EngFormatter
 
     runs = defaultdict(list)
     with open(metrics_path) as f:
@@ -36,6 +37,7 @@ def plot_curves(metrics_path: str, out_path: str) -> None:
                 ax.plot(steps, [r[key] for r in records], label=f"{label} (seed {seed})")
         ax.set_title(title)
         ax.set_xlabel("env steps")
+        ax.xaxis.set_major_formatter(EngFormatter())  # 200k, 1.5M: no overlapping labels
         ax.grid(alpha=0.3)
         if len(keys) > 1:
             ax.set_ylim(-0.02, 1.02)
