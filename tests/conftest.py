@@ -4,9 +4,11 @@ The tests run tiny configs, so compiling, not running, is most of their time:
 - XLA's CPU backend compiles with LLVM optimisation level 0 (`XLA_FLAGS`, appended to any the
   caller set): about a quarter off the trainer and CLI tests. It changes how fast the compiled
   code runs, not what it computes; speed is measured in experiments/, never here.
-- Several tests compile the same programs (the CLI test's run and its resume). JAX's persistent
-  compilation cache, in a fresh temporary folder removed at the end, loads a program compiled
-  once in the session instead of compiling it again; nothing leaks between sessions or into CI.
+- Several tests compile the same programs (the runner's runs and resumes, the notebook's tiny
+  run, the CLI's). JAX's persistent compilation cache, in a fresh temporary folder removed at
+  the end, loads a program compiled once in the session instead of compiling it again; the
+  environment variables hand the same cache to the processes tests start (the notebook's
+  kernel, `python -m jaxswarm`). Nothing leaks between sessions or into CI.
 """
 
 import os
@@ -20,6 +22,9 @@ os.environ["XLA_FLAGS"] = (
 import jax  # noqa: E402  (after XLA_FLAGS, which the backend reads when it starts)
 
 _CACHE_DIR = tempfile.mkdtemp(prefix="jaxswarm-test-xla-")
+os.environ["JAX_COMPILATION_CACHE_DIR"] = _CACHE_DIR
+os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0"
+os.environ["JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES"] = "0"
 
 
 def pytest_configure(config):

@@ -40,19 +40,22 @@ def test_unknown_command():
     assert main(["fly"]) == 2
 
 
-def test_train_refuses_bad_input_cleanly(tmp_path):
+def test_train_refuses_bad_input_cleanly(tmp_path, capsys):
     out = tmp_path / "run"
     cases = [
         (["--collect.num-envs", "3"], "collect: num_envs must be even"),
-        (["--select.score", "best"], "select.score"),
         (["--resume"], "no run"),
         (["--preset", "best"], "--preset"),
         (["--preset"], "--preset"),
     ]
     for extra, message in cases:
-        proc = cli("train", *TINY_ARGS, "--out", str(out), *extra)
-        assert proc.returncode == 2, proc.stderr
-        assert message in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
+        assert main(["train", *TINY_ARGS, "--out", str(out), *extra]) == 2
+        err = capsys.readouterr().err
+        assert message in err and "Traceback" not in err, err
+    # a value tyro rejects, as a user's shell sees it
+    proc = cli("train", *TINY_ARGS, "--out", str(out), "--select.score", "best")
+    assert proc.returncode == 2 and "select.score" in proc.stderr
+    assert "Traceback" not in proc.stderr
     assert not (out / "config.json").exists()
 
 

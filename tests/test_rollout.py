@@ -19,11 +19,12 @@ def test_play_episode_matches_stepping_the_env_by_hand():
     traj = jax.jit(lambda k: play_episode(ENV, PARAMS, RED, BLUE, k, 40))(key)
     key_reset, key_run = jax.random.split(key)
     obs, state = ENV.reset(key_reset, PARAMS)
+    act = jax.jit(lambda obs, key: joint_actions(ENV, obs, key, RED, BLUE))
+    step = jax.jit(ENV.step)
     winner, length = -2, 0
     for t, k in enumerate(jax.random.split(key_run, 40)):
         key_act, key_step = jax.random.split(k)
-        actions = joint_actions(ENV, obs, key_act, RED, BLUE)
-        obs, state, reward, done, info = ENV.step(key_step, state, actions, PARAMS)
+        obs, state, reward, done, info = step(key_step, state, act(obs, key_act), PARAMS)
         np.testing.assert_allclose(traj.reward[t], reward, rtol=1e-5, atol=1e-6)
         np.testing.assert_allclose(traj.states.pos[t + 1], state.pos, rtol=1e-5, atol=1e-4)
         length += 1

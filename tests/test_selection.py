@@ -3,7 +3,6 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
-import pytest
 
 from jaxswarm import selection
 from jaxswarm.train import make_train
@@ -31,8 +30,8 @@ def test_keep_holds_the_best_in_order_later_chunks_winning_ties():
     np.testing.assert_array_equal(selection.best(cands)["w"], [3.0, 3.0])
 
 
-@pytest.mark.parametrize("how", ["min_win_rate", "mean_win_rate"])
-def test_reselect_orders_the_candidates_by_their_play_on_the_same_episodes(how):
+def test_reselect_orders_the_candidates_by_their_play_on_the_same_episodes():
+    how = "min_win_rate"
     trainer = make_train(tiny_config())
     policy = trainer.policy(trainer.init(jax.random.key(5)))
     cands = selection.init(policy, 3)

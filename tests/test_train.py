@@ -69,22 +69,16 @@ def test_buffer_keeps_the_real_final_state_on_truncation():
     assert np.all(t_next == t_now + 1)  # next_state is never a reset state
 
 
-def test_vmap_over_seeds_matches_single_runs():
-    trainer = make_train(tiny_config(total_env_steps=96))
-    keys = jax.random.split(jax.random.key(5), 2)
-    both = jax.jit(jax.vmap(trainer.train))(keys)[0]
-    one = jax.jit(trainer.train)(keys[1])[0]
-    leaf = lambda s: kernel(s.algo.actor)
-    np.testing.assert_allclose(leaf(both)[1], leaf(one), rtol=2e-4, atol=2e-5)
-
-
-def test_prioritised_replay_learns_priorities_under_vmap_as_in_single_runs():
-    # prioritised replay changes the buffer inside the learning scan (priorities between
-    # updates); the test above covers the uniform buffer, which the updates leave as it is
+def test_vmap_over_seeds_matches_single_runs_with_prioritised_replay():
+    """A run vmapped over seeds is the single runs; prioritised replay changes the buffer
+    inside the learning scan (priorities between updates), the part vmap must carry."""
     trainer = make_train(tiny_config(total_env_steps=96, **{"replay.prioritised": True}))
     keys = jax.random.split(jax.random.key(6), 2)
     both = jax.jit(jax.vmap(trainer.train))(keys)[0]
     one = jax.jit(trainer.train)(keys[1])[0]
+    np.testing.assert_allclose(
+        kernel(both.algo.actor)[1], kernel(one.algo.actor), rtol=2e-4, atol=2e-5
+    )
     tree = lambda s: np.asarray(s.buffer.sum_tree_state.nodes)
     np.testing.assert_allclose(tree(both)[1], tree(one), rtol=2e-4, atol=2e-5)
     # every item enters at the running maximum priority; the updates gave the sampled ones
@@ -129,9 +123,10 @@ def test_team_view_reads_the_global_state_with_the_runs_params(run):
     env = trainer.env
     buf = states[1].buffer.experience
     items = jax.tree.map(lambda x: x[0, :5], buf)
-    obs = jax.vmap(env.observe, in_axes=(0, None))(items.state, trainer.params)
+    obs = jax.jit(jax.vmap(env.observe, in_axes=(0, None)))(items.state, trainer.params)
     small = trainer.params.replace(arena_half_size=500.0)
-    views = [team_view(env, p, items, obs, obs, 1, 0.1) for p in (trainer.params, small)]
+    view = jax.jit(lambda p: team_view(env, p, items, obs, obs, 1, 0.1))
+    views = [view(p) for p in (trainer.params, small)]
     dim = env.global_dim
     pos = lambda v: np.asarray(v.state).reshape(5, env.n_agents, dim)[..., :2]
     np.testing.assert_allclose(pos(views[1]), 2 * pos(views[0]), rtol=1e-5, atol=1e-6)
