@@ -154,7 +154,14 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     parse, run = COMMANDS[name]
     try:
-        run(parse(rest))
+        config = parse(rest)
+    except SystemExit as done:  # tyro has printed the usage error (or --help)
+        return done.code if isinstance(done.code, int) else 2
+    except ValueError as err:
+        print(f"jaxswarm {name}: error: {err}", file=sys.stderr)
+        return 2
+    try:
+        run(config)
     except (ValueError, FileNotFoundError, FileExistsError) as err:
         print(f"jaxswarm {name}: error: {err}", file=sys.stderr)
         return 2
