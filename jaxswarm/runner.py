@@ -33,6 +33,13 @@ from jaxswarm.evaluate import make_evaluate
 from jaxswarm.train import Trainer, TrainState, make_train
 
 FILES = ("config.json", "metrics.jsonl", "curves.png", "final.json", "checkpoints/")
+FINAL_STREAM, RESELECT_STREAM = 20_000, 30_000  # seed offsets of the end-of-run episodes
+
+
+def _stream_keys(config: TrainConfig, offset: int) -> jax.Array:
+    """One key per seed for the episodes of the stream at `offset`: the same episodes for an
+    uninterrupted run and a resumed one."""
+    return jax.random.split(jax.random.key(config.seed + offset), config.num_seeds)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -134,7 +141,7 @@ def _loop(config, programs: _Programs, ckpt: Checkpointer, state, start: int, pr
         disable=not progress,
     )
     eval_key = jax.random.key(config.seed + 10_000)
-    reselect_keys = jax.random.split(jax.random.key(config.seed + 30_000), seeds)
+    reselect_keys = _stream_keys(config, RESELECT_STREAM)
     reselected = None
     t_start = time.perf_counter()
     for c in range(start, config.num_chunks):
@@ -166,7 +173,7 @@ def _loop(config, programs: _Programs, ckpt: Checkpointer, state, start: int, pr
 
 def _finish(config, trainer, programs: _Programs, state, reselected, seconds: float) -> dict:
     """The final evaluation and `final.json` (its contents are returned)."""
-    keys = jax.random.split(jax.random.key(config.seed + 20_000), config.num_seeds)
+    keys = _stream_keys(config, FINAL_STREAM)
     score = lambda p: _jsonable(jax.device_get(programs.final(p, state.opponents, keys)))
     final = {
         "env_steps": int(np.asarray(state.env_steps)[0]),
@@ -183,8 +190,7 @@ def _finish(config, trainer, programs: _Programs, state, reselected, seconds: fl
         final["eval_last_policy"] = score(jax.vmap(trainer.policy)(state))
     if config.select.candidates > 1:
         if reselected is None:  # resumed after the last checkpoint: the same episodes again
-            keys_r = jax.random.split(jax.random.key(config.seed + 30_000), config.num_seeds)
-            _, *reselected = programs.reselect(cands, keys_r)
+            _, *reselected = programs.reselect(cands, _stream_keys(config, RESELECT_STREAM))
         scores, rates = reselected
         final["candidates"] = {  # per seed, in the re-selection's order
             "chunks": np.asarray(cands.chunk).tolist(),
