@@ -17,6 +17,7 @@ half-written file and resumes exactly from its last checkpoint.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import os
 import time
@@ -90,6 +91,20 @@ class _Programs:
             self.output = jax.vmap(lambda ts: selection.best(ts.candidates))
 
 
+def _program_key(config: TrainConfig) -> TrainConfig:
+    """The config with the fields that change no program blanked: runs that differ only in
+    their directory, resumption, first seed or checkpoint interval share their programs."""
+    return dataclasses.replace(config, out="", resume=False, seed=0, checkpoint_every=1)
+
+
+@functools.lru_cache(maxsize=4)
+def _compiled(config: TrainConfig) -> tuple[Trainer, _Programs]:
+    """The trainer and programs of a config, built (and so traced and compiled) once a
+    process: running a config again, or resuming it, in the same process reuses them."""
+    trainer = make_train(config)
+    return trainer, _Programs(trainer)
+
+
 def run(config: TrainConfig, progress: bool = True) -> RunResult:
     """Runs (or with `config.resume`, continues) the training run of `config` in `config.out`
     and returns its result; `progress` shows a progress bar and a summary on the terminal.
@@ -99,8 +114,7 @@ def run(config: TrainConfig, progress: bool = True) -> RunResult:
     config or its checkpoint does not match.
     """
     _open_run_dir(config)
-    trainer = make_train(config)
-    programs = _Programs(trainer)
+    trainer, programs = _compiled(_program_key(config))
     seeds = np.arange(config.seed, config.seed + config.num_seeds)
     state = programs.init(jax.vmap(jax.random.key)(seeds))
     ckpt = Checkpointer(config.out, keep=2)

@@ -4,11 +4,16 @@ The tests run tiny configs, so compiling, not running, is most of their time:
 - XLA's CPU backend compiles with LLVM optimisation level 0 (`XLA_FLAGS`, appended to any the
   caller set): about a quarter off the trainer and CLI tests. It changes how fast the compiled
   code runs, not what it computes; speed is measured in experiments/, never here.
-- Several tests compile the same programs (the runner's runs and resumes, the notebook's tiny
-  run, the CLI's). JAX's persistent compilation cache, in a fresh temporary folder removed at
-  the end, loads a program compiled once in the session instead of compiling it again; the
-  environment variables hand the same cache to the processes tests start (the notebook's
-  kernel, `python -m jaxswarm`). Nothing leaks between sessions or into CI.
+- Several tests compile the same programs (the runner's runs, the notebook's tiny run, the
+  CLI's). JAX's persistent compilation cache, in a fresh temporary folder removed at the end,
+  loads a program compiled once in the session instead of compiling it again. The folder is
+  made by the first process that loads this file (pytest itself, or its only process without
+  pytest-xdist) and handed on by environment variables to every process it starts: the xdist
+  workers, the notebook's kernel, `python -m jaxswarm`. Nothing leaks between sessions or into
+  CI.
+- The suite runs on every core (pytest-xdist, `-n auto --dist loadfile` in pyproject.toml):
+  compiling and tracing use one core each, so two test files compile side by side. A file's
+  tests stay on one worker, so its module fixtures still compile once.
 """
 
 import os
@@ -21,7 +26,10 @@ os.environ["XLA_FLAGS"] = (
 
 import jax  # noqa: E402  (after XLA_FLAGS, which the backend reads when it starts)
 
-_CACHE_DIR = tempfile.mkdtemp(prefix="jaxswarm-test-xla-")
+_OWNER = "JAXSWARM_TEST_CACHE_DIR" not in os.environ  # this process made the folder
+if _OWNER:
+    os.environ["JAXSWARM_TEST_CACHE_DIR"] = tempfile.mkdtemp(prefix="jaxswarm-test-xla-")
+_CACHE_DIR = os.environ["JAXSWARM_TEST_CACHE_DIR"]
 os.environ["JAX_COMPILATION_CACHE_DIR"] = _CACHE_DIR
 os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0"
 os.environ["JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES"] = "0"
@@ -34,4 +42,5 @@ def pytest_configure(config):
 
 
 def pytest_unconfigure(config):
-    shutil.rmtree(_CACHE_DIR, ignore_errors=True)
+    if _OWNER:
+        shutil.rmtree(_CACHE_DIR, ignore_errors=True)

@@ -27,7 +27,9 @@ def reference():
     for rival, k in zip(RIVALS.values(), jax.random.split(KEY, len(RIVALS))):
         for (red, blue), side_key in zip([(FIRST, rival), (rival, FIRST)], jax.random.split(k)):
             episode_keys = jax.random.split(side_key, N // 2)
-            play = jax.vmap(lambda k, red=red, blue=blue: play_episode(ENV, PARAMS, red, blue, k))
+            play = jax.jit(
+                jax.vmap(lambda k, red=red, blue=blue: play_episode(ENV, PARAMS, red, blue, k))
+            )
             ref = play(episode_keys)
             pairs.append((red, blue))
             keys.append(episode_keys)

@@ -1,17 +1,20 @@
-"""`jaxswarm.run` end to end on the tiny config: files, selection, resume, refusals, and the
-same result through Python and through `jaxswarm train`."""
+"""`jaxswarm.run` end to end on the tiny config: files, selection, resume, refusals, the same
+result through Python and through `jaxswarm train`, and the quick-start notebook."""
 
 import json
 import os
 import shutil
 
 import jax
+import nbformat
 import numpy as np
 import pytest
+from nbclient import NotebookClient
 
 import jaxswarm
 from jaxswarm.cli import main
 from tests.helpers import tiny_config
+from tests.test_notebook import PATH, outputs
 from tests.tiny import TINY_ARGS
 
 pytestmark = pytest.mark.slow
@@ -126,3 +129,20 @@ def test_a_run_directory_is_never_overwritten_and_resumes_only_with_its_config(r
         ": checkpoint_every: run 3, given 5; replay.batch_size: run 8, given 16"
     )
     assert (moved / "metrics.jsonl").read_text() == (out / "metrics.jsonl").read_text()
+
+
+def test_the_notebook_runs_end_to_end_with_the_tiny_config(result, tmp_path):
+    """The notebook's tiny run is this module's: its kernel loads the programs the module
+    compiled from the session's compilation cache instead of compiling them again."""
+    nb = nbformat.read(PATH, as_version=4)
+    nb.cells[0].source = "TINY = True"
+    client = NotebookClient(
+        nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}
+    )
+    client.execute()
+    data = [out.get("data", {}) for out in outputs(nb)]
+    assert any("image/png" in d for d in data) and any("image/gif" in d for d in data)
+    text = "".join(out.get("text", "") for out in outputs(nb))
+    for name in ("random", "pursuit", "opponent"):
+        assert name in text
+    assert (tmp_path / "runs" / "notebook-tiny" / "final.json").exists()

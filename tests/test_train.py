@@ -1,4 +1,5 @@
-"""The self-play trainer (SPEC §2.4) on a tiny config: one compile for the module."""
+"""The self-play trainer (SPEC §2.4) on a tiny config. The module compiles one chunk, vmapped
+over seeds as `jaxswarm.run` runs it, and the MFAC trainer's."""
 
 import chex
 import jax
@@ -8,30 +9,38 @@ import pytest
 from jaxswarm import opponents
 from jaxswarm.train import make_train, sides, team_view, unsides
 from tests.helpers import tiny_config
-from tests.tiny import TINY
 
+# prioritised replay (its priorities change inside the learning scan, which vmap must carry)
+# and 3-step episodes (truncation within every chunk)
+CONFIG = tiny_config(**{"replay.prioritised": True, "env.max_steps": 3})
 kernel = lambda actor: np.asarray(actor["mlp"]["layers"][0]["kernel"].value)
+tree = lambda state: np.asarray(state.buffer.sum_tree_state.nodes)
+
+
+first = lambda tree: jax.tree.map(lambda x: x[0], tree)
+init_seeds = lambda trainer, seeds: jax.vmap(trainer.init)(jax.vmap(jax.random.key)(seeds))
 
 
 @pytest.fixture(scope="module")
 def run():
-    trainer = make_train(TINY)
-    chunk = jax.jit(chex.assert_max_traces(trainer.chunk, n=1))
-    state = trainer.init(jax.random.key(0))
-    states, metrics = [state], []
+    """Three chunks of seeds 0 and 1 through one trace; the tests read seed 0's run."""
+    trainer = make_train(CONFIG)
+    chunk = jax.jit(jax.vmap(chex.assert_max_traces(trainer.chunk, n=1)))
+    state = init_seeds(trainer, np.array([0, 1]))
+    batched, metrics = [state], []
     for _ in range(3):
         state, m = chunk(state)
-        states.append(state)
-        metrics.append(jax.device_get(m))
-    return trainer, states, metrics
+        batched.append(state)
+        metrics.append(first(jax.device_get(m)))
+    return trainer, [first(s) for s in batched], metrics, chunk, batched
 
 
 def test_chunks_count_steps_and_updates_and_compile_once(run):
-    trainer, states, metrics = run  # three chunks through one trace (assert_max_traces)
-    per_chunk = TINY.steps_per_chunk
+    trainer, states, metrics, *_ = run  # three chunks through one trace (assert_max_traces)
+    per_chunk = CONFIG.steps_per_chunk
     assert [int(m["env_steps"]) for m in metrics] == [per_chunk, 2 * per_chunk, 3 * per_chunk]
     # warm-up (32 env steps = 2 iterations) without updates, then one update per iteration
-    iters = TINY.iterations_per_chunk
+    iters = CONFIG.iterations_per_chunk
     assert int(metrics[0]["updates"]) == iters - 2
     assert int(metrics[2]["updates"]) == 3 * iters - 2
     assert tiny_config(total_env_steps=3 * per_chunk).num_updates == int(metrics[2]["updates"])
@@ -40,10 +49,10 @@ def test_chunks_count_steps_and_updates_and_compile_once(run):
 
 
 def test_opponent_pool_is_replaced_at_its_interval_and_keeps_the_initial_policy(run):
-    trainer, states, _ = run
+    trainer, states, *_ = run
     # interval 64 env steps = 4 iterations of 16: three chunks of 96 give 288 // 64 = 4 swaps
     final = states[3].opponents
-    assert int(final.swaps) == 3 * TINY.steps_per_chunk // 64
+    assert int(final.swaps) == 3 * CONFIG.steps_per_chunk // 64
     assert int(final.last_swap) == 64 * int(final.swaps)
     snapshots = kernel(final.snapshots)
     np.testing.assert_array_equal(snapshots[0], kernel(states[0].algo.actor))  # initial, kept
@@ -53,13 +62,12 @@ def test_opponent_pool_is_replaced_at_its_interval_and_keeps_the_initial_policy(
     assert not np.allclose(latest, kernel(states[3].algo.actor))
 
 
-def test_buffer_keeps_the_real_final_state_on_truncation():
+def test_buffer_keeps_the_real_final_state_on_truncation(run):
     """max_steps 3: the item of the last step has next_state.t == 3 (not the reset state) and
     terminated False, so the learner bootstraps from it."""
-    trainer = make_train(tiny_config(**{"env.max_steps": 3}))
-    state, _ = jax.jit(trainer.chunk)(trainer.init(jax.random.key(1)))
-    buf = state.buffer.experience
-    size = int(state.buffer.current_index)
+    _, states, *_ = run
+    buf = states[1].buffer.experience
+    size = int(states[1].buffer.current_index)
     t_next = np.asarray(buf.next_state.t[0, :size])
     t_now = np.asarray(buf.state.t[0, :size])
     term = np.asarray(buf.terminated[0, :size])
@@ -69,20 +77,20 @@ def test_buffer_keeps_the_real_final_state_on_truncation():
     assert np.all(t_next == t_now + 1)  # next_state is never a reset state
 
 
-def test_vmap_over_seeds_matches_single_runs_with_prioritised_replay():
-    """A run vmapped over seeds is the single runs; prioritised replay changes the buffer
-    inside the learning scan (priorities between updates), the part vmap must carry."""
-    trainer = make_train(tiny_config(total_env_steps=96, **{"replay.prioritised": True}))
-    keys = jax.random.split(jax.random.key(6), 2)
-    both = jax.jit(jax.vmap(trainer.train))(keys)[0]
-    one = jax.jit(trainer.train)(keys[1])[0]
-    np.testing.assert_allclose(
-        kernel(both.algo.actor)[1], kernel(one.algo.actor), rtol=2e-4, atol=2e-5
-    )
-    tree = lambda s: np.asarray(s.buffer.sum_tree_state.nodes)
-    np.testing.assert_allclose(tree(both)[1], tree(one), rtol=2e-4, atol=2e-5)
+def test_seeds_in_a_batch_are_independent_runs_with_prioritised_replay(run):
+    """A seed's run does not depend on the seeds beside it in the vmapped batch, prioritised
+    replay included (its priorities change inside the learning scan, which vmap must carry)."""
+    trainer, states, _, chunk, batched = run
+    other, _ = chunk(init_seeds(trainer, np.array([0, 2])))  # seed 0 beside seed 2
+    parts = lambda s: (s.algo, s.buffer, s.opponents)
+    for a, b in zip(jax.tree.leaves(parts(first(other))), jax.tree.leaves(parts(states[1]))):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-6, atol=1e-7)
+    seed_1, seed_2 = (kernel(s.algo.actor)[1] for s in (batched[1], other))
+    assert not np.allclose(seed_1, kernel(states[1].algo.actor))
+    assert not np.allclose(seed_2, seed_1)
     # every item enters at the running maximum priority; the updates gave the sampled ones
     # their TD errors, so the stored priorities are no longer all alike
+    one = states[1]
     leaves = tree(one)[-(2**one.buffer.sum_tree_state.tree_depth) :]
     stored = leaves[leaves > 0]
     assert stored.size > 0 and np.unique(stored).size > 1
@@ -119,7 +127,7 @@ def test_sides_split_the_learner_and_opponent_rows_and_unsides_inverts():
 
 def test_team_view_reads_the_global_state_with_the_runs_params(run):
     """Positions in the team-centric state are scaled by the run's arena, not the default."""
-    trainer, states, _ = run
+    trainer, states, *_ = run
     env = trainer.env
     buf = states[1].buffer.experience
     items = jax.tree.map(lambda x: x[0, :5], buf)

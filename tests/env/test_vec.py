@@ -14,6 +14,7 @@ VEC = VecEnv(ENV, W, reset_budget=2)
 P = quiet_params(catch_threshold=NEVER, max_steps=10)
 STEP = jax.jit(VEC.step)
 OBSERVE = jax.jit(jax.vmap(ENV.observe, in_axes=(0, None)))
+VMAPPED_STEP = jax.jit(jax.vmap(ENV.step, in_axes=(0, 0, 0, None)))
 
 
 @pytest.mark.parametrize("n_finishing", [0, 2, 5])  # none, within budget, over budget
@@ -32,9 +33,7 @@ def test_finished_envs_restart_and_others_continue(n_finishing):
     np.testing.assert_allclose(obs2, OBSERVE(state2, P), atol=1e-6)
     # Continuing envs are exactly a vmapped step with the same per-env keys.
     key_step, _ = jax.random.split(key)
-    ref = jax.vmap(ENV.step, in_axes=(0, 0, 0, None))(
-        jax.random.split(key_step, W), state, actions, P
-    )
+    ref = VMAPPED_STEP(jax.random.split(key_step, W), state, actions, P)
     keep = np.arange(W) >= n_finishing
     np.testing.assert_allclose(np.asarray(obs2)[keep], np.asarray(ref[0])[keep], atol=1e-6)
     np.testing.assert_allclose(info["final_obs"], ref[0], atol=1e-6)
