@@ -108,6 +108,8 @@ def _compiled(config: TrainConfig) -> tuple[Trainer, _Programs]:
 def run(config: TrainConfig, progress: bool = True) -> RunResult:
     """Runs (or with `config.resume`, continues) the training run of `config` in `config.out`
     and returns its result; `progress` shows a progress bar and a summary on the terminal.
+    A later run in the same process whose config differs only in `out`, `resume`, `seed` or
+    `checkpoint_every` reuses the compiled programs instead of tracing and compiling again.
 
     Raises FileExistsError when `out` already holds a run (and `resume` is off),
     FileNotFoundError when `resume` finds no run, and ValueError when the run there has another
