@@ -13,7 +13,7 @@ Every field can still be overridden on the command line, after the preset is app
 
 from __future__ import annotations
 
-from jaxswarm.algos import MFACConfig, SMFMARLConfig
+from jaxswarm.algos import MADDPGConfig, MFACConfig, SMFMARLConfig
 from jaxswarm.config import EnvConfig, ReplayConfig, SelectConfig, SelfPlayConfig, TrainConfig
 
 _PAPER_NETWORKS = dict(
@@ -37,6 +37,7 @@ def paper() -> TrainConfig:
             **_PAPER_NETWORKS,
         ),
         mfac=MFACConfig(**_PAPER_NETWORKS),
+        maddpg=MADDPGConfig(**_PAPER_NETWORKS),
     )  # fmt: skip
 
 

@@ -1,5 +1,5 @@
 """The self-play trainer (SPEC §2.4) on a tiny config. The module compiles one chunk, vmapped
-over seeds as `jaxswarm.run` runs it, and the MFAC trainer's."""
+over seeds as `jaxswarm.run` runs it, and one chunk of the MFAC trainer's."""
 
 import chex
 import jax
@@ -97,8 +97,9 @@ def test_seeds_in_a_batch_are_independent_runs_with_prioritised_replay(run):
 
 
 def test_mfac_on_the_same_trainer_with_exploring_starts_and_reward_options():
-    """Another algorithm plugs in by name; the reward options reach the env, and exploring
-    starts reach the training envs only (evaluation plays the formation game)."""
+    """Another algorithm plugs in by name (every algorithm's own contract:
+    tests/algos/test_interface.py); the reward options reach the env, and exploring starts
+    reach the training envs only (evaluation plays the formation game)."""
     config = tiny_config(
         algo="mfac",
         total_env_steps=96,

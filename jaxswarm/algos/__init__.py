@@ -5,15 +5,18 @@ The registry of names is `jaxswarm.config.ALGORITHMS` (the algorithm sections of
 """
 
 from jaxswarm.algos.base import Algorithm, AlgorithmConfig, TeamBatch
+from jaxswarm.algos.maddpg import MADDPGConfig, make_maddpg
 from jaxswarm.algos.mfac import MFACConfig, make_mfac
 from jaxswarm.algos.smfmarl import SMFMARLConfig, make_smfmarl
 
 __all__ = [
     "Algorithm",
     "AlgorithmConfig",
+    "MADDPGConfig",
     "MFACConfig",
     "SMFMARLConfig",
     "TeamBatch",
+    "make_maddpg",
     "make_mfac",
     "make_smfmarl",
 ]

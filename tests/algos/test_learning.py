@@ -10,7 +10,15 @@ import jax
 import jax.numpy as jnp
 import pytest
 
-from jaxswarm.algos import MFACConfig, SMFMARLConfig, TeamBatch, make_mfac, make_smfmarl
+from jaxswarm.algos import (
+    MADDPGConfig,
+    MFACConfig,
+    SMFMARLConfig,
+    TeamBatch,
+    make_maddpg,
+    make_mfac,
+    make_smfmarl,
+)
 
 pytestmark = pytest.mark.slow
 
@@ -20,16 +28,22 @@ ALGOS = {
     "smfmarl": lambda: make_smfmarl(SMFMARLConfig(**FAST), OBS, STATE, N),
     "smfmarl-team": lambda: make_smfmarl(SMFMARLConfig(**FAST, critic_view="team"), OBS, STATE, N),
     "mfac": lambda: make_mfac(MFACConfig(**FAST), OBS, STATE, N),
+    # the joint critic values all N actions from the state, which holds every observation
+    # here; a second hidden layer fits that sum of N quadratics
+    "maddpg": lambda: make_maddpg(
+        MADDPGConfig(**{**FAST, "critic_hidden": (64, 64)}), OBS, N * OBS, N
+    ),
 }
+STATE_DIM = {"maddpg": N * OBS}
 
 
-def bandit_batch(algo, actor, key) -> TeamBatch:
+def bandit_batch(algo, actor, key, state_dim=STATE) -> TeamBatch:
     k_obs, k_act = jax.random.split(key)
     obs = jax.random.uniform(k_obs, (B, N, OBS), minval=-1, maxval=1)
     actions = algo.act(actor, obs, k_act, 0.3)  # exploring, 30% into a run
     reward = -jnp.sum((actions - obs[..., :2]) ** 2, -1)
     alive = jnp.ones((B, N), bool)
-    state = obs.reshape(B, -1)[:, :STATE]
+    state = obs.reshape(B, -1)[:, :state_dim]
     return TeamBatch(
         obs=obs,
         state=state,
@@ -57,7 +71,7 @@ def test_update_learns_a_per_agent_bandit(name):
 
     def step(state, key):
         key_batch, key_update = jax.random.split(key)
-        batch = bandit_batch(algo, algo.policy_params(state), key_batch)
+        batch = bandit_batch(algo, algo.policy_params(state), key_batch, STATE_DIM.get(name, STATE))
         return algo.update(state, batch, key_update)[0], None
 
     state = algo.init(jax.random.key(0))

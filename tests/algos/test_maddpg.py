@@ -1,0 +1,89 @@
+"""MADDPG: the centralised critic's targets, and an actor term per agent through its own action."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxswarm import networks
+from jaxswarm.algos import MADDPGConfig, make_maddpg
+from jaxswarm.algos.maddpg import own_action_joints
+from tests.algos.test_smfmarl import (
+    OBS,
+    PLAIN,
+    STATE,
+    B,
+    N,
+    assert_critic_fits_a_fixed_batch,
+    make_batch,
+)
+
+SMALL = MADDPGConfig(actor_hidden=(16,), critic_hidden=(16,), gamma=0.9, **PLAIN)
+
+
+@pytest.fixture(scope="module")
+def built():
+    algo = make_maddpg(SMALL, OBS, STATE, N)
+    return algo, algo.init(jax.random.key(0)), jax.jit(algo.update)
+
+
+def test_agent_is_term_varies_only_agent_is_action():
+    policy = jax.random.uniform(jax.random.key(0), (N, 2), minval=-1, maxval=1)
+    buffer = jax.random.uniform(jax.random.key(1), (N, 2), minval=-1, maxval=1)
+    joints = own_action_joints(policy, buffer)  # [i, j, d]
+    jac = jax.jacobian(lambda p: own_action_joints(p, buffer))(policy)  # [i, j, d, k, e]
+    for i in range(N):
+        np.testing.assert_array_equal(joints[i, i], policy[i])
+        for j in range(N):
+            if j != i:
+                np.testing.assert_array_equal(joints[i, j], buffer[j])
+        # row i depends on the policy's action of agent i only
+        block = np.asarray(jac[i]).sum(axis=(0, 1, 3))  # [k]
+        assert block[i] > 0 and np.all(np.delete(block, i) == 0)
+
+
+@pytest.mark.parametrize("num_critics", [1, 2])
+def test_hand_computed_targets(num_critics):
+    """y = R + γ (1 − terminated) Q̄(s′, μ̄(o′)), the actions of UAVs not alive after the
+    step zeroed (the minimum of the target critics with two)."""
+    algo = make_maddpg(dataclasses.replace(SMALL, num_critics=num_critics), OBS, STATE, N)
+    state = algo.init(jax.random.key(0))
+    batch = make_batch(jax.random.key(1), reward=2.0)
+    batch = batch._replace(next_alive=batch.next_alive.at[:, 0].set(False))
+    _, metrics, priorities = jax.jit(algo.update)(state, batch, jax.random.key(2))
+
+    critic_def, _ = networks.split(networks.MLP([STATE + 2 * N, 16, 1], rngs=networks.Rngs(0)))
+    qs = [
+        networks.merge(critic_def, jax.tree.map(lambda x, c=c: x[c], state.critic_target))
+        for c in range(num_critics)
+    ]
+    a_next = np.asarray(algo.policy(state.actor_target, batch.next_obs, None))
+    ys = []
+    for b in range(B):
+        joint = np.where(np.asarray(batch.next_alive[b])[:, None], a_next[b], 0.0).reshape(-1)
+        x = jnp.concatenate([batch.next_state[b], jnp.asarray(joint, jnp.float32)])
+        ys.append(2.0 + 0.9 * min(float(q(x)[0]) for q in qs))
+    np.testing.assert_allclose(metrics["target_mean"], np.mean(ys), rtol=1e-5)
+    assert priorities.shape == (B,) and bool(jnp.all(priorities >= 0))
+
+
+def test_termination_stops_the_bootstrap(built):
+    _, state, update = built
+    batch = make_batch(jax.random.key(3), terminated=1.0, reward=2.0)
+    _, metrics, _ = update(state, batch, jax.random.key(4))
+    np.testing.assert_allclose(metrics["target_mean"], 2.0, rtol=1e-6)  # y = R
+
+
+def test_critic_loss_decreases_on_a_fixed_batch(built):
+    _, state, _ = built
+    algo = make_maddpg(dataclasses.replace(SMALL, critic_lr=3e-3), OBS, STATE, N)
+    assert_critic_fits_a_fixed_batch(algo, state, 5)
+
+
+def test_config_validation():
+    with pytest.raises(ValueError, match="maddpg: gamma"):
+        MADDPGConfig(gamma=1.0)
+    with pytest.raises(ValueError, match="maddpg: num_critics"):
+        MADDPGConfig(num_critics=3)
