@@ -155,6 +155,28 @@ def apply(tx, grads, opt_state, params) -> tuple[Any, Any]:
     return optax.apply_updates(params, updates), opt_state
 
 
+def actor_step(
+    actor: DeterministicActor,
+    tx,
+    config: ActorCriticConfig,
+    state: ActorCriticState,
+    obs,
+    objective_of: Callable[[chex.Array], chex.Array],
+) -> tuple[Any, Any, chex.Array, chex.Array]:
+    """The DDPG actor step every actor-critic here takes: ascend `objective_of(μ_θ(obs))` (the
+    critic's value of the actions f32[B, N, d], an f32[]) with `action_l2` x mean(pre-tanh²).
+    Returns (actor params, optimiser state, loss, objective)."""
+
+    def loss(params):
+        pre = networks.merge(actor.graphdef, params)(obs)
+        objective = objective_of(jnp.tanh(pre))
+        return -objective + config.action_l2 * jnp.mean(pre**2), objective
+
+    (loss_a, objective), grads = jax.value_and_grad(loss, has_aux=True)(state.actor)
+    params, opt_state = apply(tx, grads, state.actor_opt, state.actor)
+    return params, opt_state, loss_a, objective
+
+
 def advance(
     state: ActorCriticState, actor, critic, actor_opt, critic_opt, tau: float
 ) -> ActorCriticState:

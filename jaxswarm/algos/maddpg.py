@@ -91,16 +91,15 @@ def make_maddpg(config: MADDPGConfig, obs_dim: int, state_dim: int, team_size: i
         first = jax.tree.map(lambda x: x[0], state.critic)
         alive = batch.alive.astype(jnp.float32)
 
-        def actor_loss(params):
-            pre = networks.merge(actor.graphdef, params)(batch.obs)
-            joints = own_action_joints(jnp.tanh(pre), batch.actions)  # [B, i, j, d]
+        def objective_of(actions):
+            joints = own_action_joints(actions, batch.actions)  # [B, i, j, d]
             per_agent = lambda x: jnp.broadcast_to(x[:, None], (x.shape[0], n) + x.shape[1:])
             values = q(first, per_agent(batch.state), joints, per_agent(batch.alive))  # [B, i]
-            objective = jnp.sum(alive * values) / jnp.maximum(jnp.sum(alive), 1.0)
-            return -objective + config.action_l2 * jnp.mean(pre**2), objective
+            return jnp.sum(alive * values) / jnp.maximum(jnp.sum(alive), 1.0)
 
-        (loss_a, objective), grads = jax.value_and_grad(actor_loss, has_aux=True)(state.actor)
-        actor_params, actor_opt = common.apply(actor_tx, grads, state.actor_opt, state.actor)
+        actor_params, actor_opt, loss_a, objective = common.actor_step(
+            actor, actor_tx, config, state, batch.obs, objective_of
+        )
 
         new_state = common.advance(state, actor_params, critic, actor_opt, critic_opt, config.tau)
         metrics = {

@@ -99,15 +99,15 @@ def make_mfac(config: MFACConfig, obs_dim: int, state_dim: int, team_size: int) 
         (loss_c, pred), grads = jax.value_and_grad(critic_loss, has_aux=True)(state.critic)
         critic, critic_opt = common.apply(critic_tx, grads, state.critic_opt, state.critic)
 
-        def actor_loss(params):
-            pre = networks.merge(actor.graphdef, params)(batch.obs)
-            first = jax.tree.map(lambda x: x[0], state.critic)
-            value = q(first, batch.obs, jnp.tanh(pre), mean_now)
-            objective = jnp.sum(alive * value) / jnp.maximum(jnp.sum(alive), 1.0)
-            return -objective + config.action_l2 * jnp.mean(pre**2), objective
+        first = jax.tree.map(lambda x: x[0], state.critic)
 
-        (loss_a, objective), grads = jax.value_and_grad(actor_loss, has_aux=True)(state.actor)
-        actor_params, actor_opt = common.apply(actor_tx, grads, state.actor_opt, state.actor)
+        def objective_of(actions):
+            value = q(first, batch.obs, actions, mean_now)
+            return jnp.sum(alive * value) / jnp.maximum(jnp.sum(alive), 1.0)
+
+        actor_params, actor_opt, loss_a, objective = common.actor_step(
+            actor, actor_tx, config, state, batch.obs, objective_of
+        )
 
         new_state = common.advance(state, actor_params, critic, actor_opt, critic_opt, config.tau)
         metrics = {

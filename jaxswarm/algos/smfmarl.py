@@ -219,9 +219,8 @@ def make_smfmarl(config: SMFMARLConfig, obs_dim: int, state_dim: int, team_size:
         critic = networks.merge(critic_def, jax.tree.map(lambda x: x[0], state.critic))
         z = jax.lax.stop_gradient(z)
 
-        def actor_loss(params):
-            pre = networks.merge(actor.graphdef, params)(batch.obs)  # [B, N, d]
-            a = critic.items(batch.obs, jnp.tanh(pre))
+        def objective_of(actions):
+            a = critic.items(batch.obs, actions)
 
             def one(z_b, masks_b, a_b):
                 value = lambda mean, frac: critic.head(z_b, mean, frac)
@@ -229,11 +228,11 @@ def make_smfmarl(config: SMFMARLConfig, obs_dim: int, state_dim: int, team_size:
 
             v = jax.vmap(one)(z, masks, a)  # [B, K, N]
             valid = jnp.broadcast_to(alive_f[:, None, :], v.shape)
-            objective = jnp.sum(valid * v) / jnp.maximum(jnp.sum(valid), 1.0)
-            return -objective + config.action_l2 * jnp.mean(pre**2), objective
+            return jnp.sum(valid * v) / jnp.maximum(jnp.sum(valid), 1.0)
 
-        (loss_a, objective), grads = jax.value_and_grad(actor_loss, has_aux=True)(state.actor)
-        actor_params, actor_opt = common.apply(actor_tx, grads, state.actor_opt, state.actor)
+        actor_params, actor_opt, loss_a, objective = common.actor_step(
+            actor, actor_tx, config, state, batch.obs, objective_of
+        )
         new_state = common.advance(
             state, actor_params, critic_params, actor_opt, critic_opt, config.tau
         )

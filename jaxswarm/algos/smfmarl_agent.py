@@ -115,9 +115,7 @@ def make_smfmarl_agent(config, obs_dim: int, state_dim: int, team_size: int) -> 
 
         critic = networks.merge(critic_def, jax.tree.map(lambda x: x[0], state.critic))
 
-        def actor_loss(params):
-            pre = networks.merge(actor.graphdef, params)(batch.obs)
-            a = jnp.tanh(pre)  # [B, N, d]
+        def objective_of(a):  # [B, N, d]
             fixed = jax.lax.stop_gradient(a)
             p_own = critic.members(batch.obs, a)  # [B, N, H], live for agent i's own term
             others = masks * (1.0 - jnp.eye(n))[None, None]  # C_{k,i} without i
@@ -130,11 +128,11 @@ def make_smfmarl_agent(config, obs_dim: int, state_dim: int, team_size: int) -> 
                 q_members = critic.q(p_fixed[:, None, None], f[:, :, :, None])  # [B, K, i, j]
                 v = v + config.member_weight * jnp.sum(others * q_members, -1)
             valid = jnp.broadcast_to(alive[:, None, :], v.shape)
-            objective = jnp.sum(valid * v) / jnp.maximum(jnp.sum(valid), 1.0)
-            return -objective + config.action_l2 * jnp.mean(pre**2), objective
+            return jnp.sum(valid * v) / jnp.maximum(jnp.sum(valid), 1.0)
 
-        (loss_a, objective), grads = jax.value_and_grad(actor_loss, has_aux=True)(state.actor)
-        actor_params, actor_opt = common.apply(actor_tx, grads, state.actor_opt, state.actor)
+        actor_params, actor_opt, loss_a, objective = common.actor_step(
+            actor, actor_tx, config, state, batch.obs, objective_of
+        )
         new_state = common.advance(
             state, actor_params, critic_params, actor_opt, critic_opt, config.tau
         )
