@@ -18,7 +18,7 @@ import dataclasses
 import math
 from typing import Any, Literal
 
-from jaxswarm.algos import MADDPGConfig, MFACConfig, SMFMARLConfig
+from jaxswarm.algos import MADDPGConfig, MFACConfig, SMFMARLConfig, SQDDPGConfig
 from jaxswarm.algos.base import AlgorithmConfig, check_config
 
 SELECTION_RIVALS = ("random", "pursuit")  # the reference policies a policy is selected on
@@ -194,7 +194,7 @@ class TrainConfig:
     """A training run (`jaxswarm.run`, `jaxswarm train`).
 
     Attributes:
-        algo: the algorithm (smfmarl, mfac or maddpg); its section below holds its
+        algo: the algorithm (smfmarl, mfac, maddpg or sqddpg); its section below holds its
             hyper-parameters.
         total_env_steps: env steps to collect (rounded up to whole chunks).
         chunk_env_steps: env steps per compiled chunk (then evaluation, metrics, checkpoint).
@@ -204,7 +204,8 @@ class TrainConfig:
         out: the run directory.
         resume: continue the run in `out` from its last checkpoint.
         env, collect, replay, selfplay, select: the run's sections (below).
-        smfmarl, mfac, maddpg: the algorithms' sections, one each: the registry (ALGORITHMS).
+        smfmarl, mfac, maddpg, sqddpg: the algorithms' sections, one each: the registry
+            (ALGORITHMS).
     """
 
     algo: str = "smfmarl"
@@ -223,6 +224,7 @@ class TrainConfig:
     smfmarl: SMFMARLConfig = dataclasses.field(default_factory=SMFMARLConfig)
     mfac: MFACConfig = dataclasses.field(default_factory=MFACConfig)
     maddpg: MADDPGConfig = dataclasses.field(default_factory=MADDPGConfig)
+    sqddpg: SQDDPGConfig = dataclasses.field(default_factory=SQDDPGConfig)
 
     def __post_init__(self):
         half = self.collect.num_envs // 2

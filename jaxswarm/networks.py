@@ -21,6 +21,7 @@ __all__ = [
     "Actor",
     "MeanFieldCritic",
     "MemberCritic",
+    "MarginalCritic",
     "Rngs",
     "body_frame",
     "split",
@@ -184,6 +185,42 @@ class MemberCritic(nnx.Module):
 
     def q(self, p: chex.Array, f: chex.Array) -> chex.Array:
         return self.out(jax.nn.relu(p + f))[..., 0]
+
+
+class MarginalCritic(nnx.Module):
+    """SQDDPG's approximate marginal contribution Φ̂(s, a_C, i): an MLP on the concatenation
+    [s, joint action masked to the coalition C ∪ {i} (zeros outside it), one-hot i].
+
+    Its first layer is written as the sum of its state part, `encode(s)` once per state, and
+    its (joint action, id) part once per (coalition, agent); the input, and the cost per
+    coalition, grow with the team.
+
+    Shapes: s f32[..., state_dim] -> z f32[..., hidden[0]]; contribution(z, joint f32[..., N,
+    action_dim], agent f32[..., N]) -> f32[...]; z broadcasts against the coalition axes.
+    """
+
+    def __init__(
+        self,
+        state_dim: int,
+        team_size: int,
+        hidden: Sequence[int],
+        action_dim: int,
+        *,
+        rngs: nnx.Rngs,
+    ):
+        self.state_in = nnx.Linear(state_dim, hidden[0], rngs=rngs)
+        joint_dim = team_size * (action_dim + 1)
+        self.joint_in = nnx.Linear(joint_dim, hidden[0], use_bias=False, rngs=rngs)
+        self.rest = MLP([*hidden, 1], rngs=rngs)
+
+    def encode(self, state: chex.Array) -> chex.Array:
+        return self.state_in(state)
+
+    def contribution(self, z: chex.Array, joint: chex.Array, agent: chex.Array) -> chex.Array:
+        joint = joint.reshape(joint.shape[:-2] + (-1,))
+        agent = jnp.broadcast_to(agent, joint.shape[:-1] + agent.shape[-1:])
+        x = jnp.concatenate([joint, agent], axis=-1)
+        return self.rest(jax.nn.relu(z + self.joint_in(x)))[..., 0]
 
 
 def split(module: nnx.Module):

@@ -13,7 +13,7 @@ Every field can still be overridden on the command line, after the preset is app
 
 from __future__ import annotations
 
-from jaxswarm.algos import MADDPGConfig, MFACConfig, SMFMARLConfig
+from jaxswarm.algos import MADDPGConfig, MFACConfig, SMFMARLConfig, SQDDPGConfig
 from jaxswarm.config import EnvConfig, ReplayConfig, SelectConfig, SelfPlayConfig, TrainConfig
 
 _PAPER_NETWORKS = dict(
@@ -38,6 +38,7 @@ def paper() -> TrainConfig:
         ),
         mfac=MFACConfig(**_PAPER_NETWORKS),
         maddpg=MADDPGConfig(**_PAPER_NETWORKS),
+        sqddpg=SQDDPGConfig(num_coalitions=5, **_PAPER_NETWORKS),
     )  # fmt: skip
 
 

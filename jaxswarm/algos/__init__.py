@@ -8,6 +8,7 @@ from jaxswarm.algos.base import Algorithm, AlgorithmConfig, TeamBatch
 from jaxswarm.algos.maddpg import MADDPGConfig, make_maddpg
 from jaxswarm.algos.mfac import MFACConfig, make_mfac
 from jaxswarm.algos.smfmarl import SMFMARLConfig, make_smfmarl
+from jaxswarm.algos.sqddpg import SQDDPGConfig, make_sqddpg
 
 __all__ = [
     "Algorithm",
@@ -15,8 +16,10 @@ __all__ = [
     "MADDPGConfig",
     "MFACConfig",
     "SMFMARLConfig",
+    "SQDDPGConfig",
     "TeamBatch",
     "make_maddpg",
     "make_mfac",
     "make_smfmarl",
+    "make_sqddpg",
 ]

@@ -1,5 +1,6 @@
-"""What the deterministic actor-critic algorithms share (SMFMARL, its agent view, MFAC): the
-state layout, the actor, the optimisers, TD3's target smoothing and the Polyak step."""
+"""What the deterministic actor-critic algorithms share (SMFMARL, its agent view, MFAC, MADDPG,
+SQDDPG): the state layout, the actor, the optimisers, TD3's target smoothing, the Polyak step
+and the joint actions of a centralised critic's actor terms."""
 
 from __future__ import annotations
 
@@ -197,3 +198,11 @@ def team_mean(actions: chex.Array, alive: chex.Array) -> tuple[chex.Array, chex.
     count = jnp.sum(alive, axis=-1).astype(actions.dtype)
     total = jnp.sum(jnp.where(alive[..., None], actions, 0.0), axis=-2)
     return total / jnp.maximum(count, 1.0)[..., None], count
+
+
+def own_action_joints(policy_actions: chex.Array, buffer_actions: chex.Array) -> chex.Array:
+    """f32[..., N, N, d]: joint action i is the buffer's with agent i's action replaced by
+    the policy's (row i of the result: the joint that agent i's actor term values)."""
+    n = policy_actions.shape[-2]
+    own = jnp.eye(n, dtype=bool)[:, :, None]  # [i, j, 1]: j == i
+    return jnp.where(own, policy_actions[..., None, :, :], buffer_actions[..., None, :, :])

@@ -40,14 +40,6 @@ class MADDPGConfig(common.ActorCriticConfig):
         return make_maddpg(self, obs_dim, state_dim, team_size)
 
 
-def own_action_joints(policy_actions: chex.Array, buffer_actions: chex.Array) -> chex.Array:
-    """f32[..., N, N, d]: joint action i is the buffer's with agent i's action replaced by
-    the policy's (row i of the result: the joint that agent i's actor term values)."""
-    n = policy_actions.shape[-2]
-    own = jnp.eye(n, dtype=bool)[:, :, None]  # [i, j, 1]: j == i
-    return jnp.where(own, policy_actions[..., None, :, :], buffer_actions[..., None, :, :])
-
-
 def make_maddpg(config: MADDPGConfig, obs_dim: int, state_dim: int, team_size: int) -> Algorithm:
     """MADDPG for camps of `team_size` agents with observations f32[obs_dim] and flattened
     team-centric global states f32[state_dim]."""
@@ -92,7 +84,7 @@ def make_maddpg(config: MADDPGConfig, obs_dim: int, state_dim: int, team_size: i
         alive = batch.alive.astype(jnp.float32)
 
         def objective_of(actions):
-            joints = own_action_joints(actions, batch.actions)  # [B, i, j, d]
+            joints = common.own_action_joints(actions, batch.actions)  # [B, i, j, d]
             per_agent = lambda x: jnp.broadcast_to(x[:, None], (x.shape[0], n) + x.shape[1:])
             values = q(first, per_agent(batch.state), joints, per_agent(batch.alive))  # [B, i]
             return jnp.sum(alive * values) / jnp.maximum(jnp.sum(alive), 1.0)

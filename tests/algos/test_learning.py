@@ -14,10 +14,12 @@ from jaxswarm.algos import (
     MADDPGConfig,
     MFACConfig,
     SMFMARLConfig,
+    SQDDPGConfig,
     TeamBatch,
     make_maddpg,
     make_mfac,
     make_smfmarl,
+    make_sqddpg,
 )
 
 pytestmark = pytest.mark.slow
@@ -28,13 +30,16 @@ ALGOS = {
     "smfmarl": lambda: make_smfmarl(SMFMARLConfig(**FAST), OBS, STATE, N),
     "smfmarl-team": lambda: make_smfmarl(SMFMARLConfig(**FAST, critic_view="team"), OBS, STATE, N),
     "mfac": lambda: make_mfac(MFACConfig(**FAST), OBS, STATE, N),
-    # the joint critic values all N actions from the state, which holds every observation
+    # the joint critics value all N actions from the state, which holds every observation
     # here; a second hidden layer fits that sum of N quadratics
     "maddpg": lambda: make_maddpg(
         MADDPGConfig(**{**FAST, "critic_hidden": (64, 64)}), OBS, N * OBS, N
     ),
+    "sqddpg": lambda: make_sqddpg(
+        SQDDPGConfig(**{**FAST, "critic_hidden": (64, 64)}), OBS, N * OBS, N
+    ),
 }
-STATE_DIM = {"maddpg": N * OBS}
+STATE_DIM = {"maddpg": N * OBS, "sqddpg": N * OBS}
 
 
 def bandit_batch(algo, actor, key, state_dim=STATE) -> TeamBatch:

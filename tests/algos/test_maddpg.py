@@ -9,7 +9,7 @@ import pytest
 
 from jaxswarm import networks
 from jaxswarm.algos import MADDPGConfig, make_maddpg
-from jaxswarm.algos.maddpg import own_action_joints
+from jaxswarm.algos.common import own_action_joints
 from tests.algos.test_smfmarl import (
     OBS,
     PLAIN,
