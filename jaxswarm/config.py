@@ -18,7 +18,14 @@ import dataclasses
 import math
 from typing import Any, Literal
 
-from jaxswarm.algos import MADDPGConfig, MFACConfig, SMFMARLConfig, SQDDPGConfig
+from jaxswarm.algos import (
+    MADDPGConfig,
+    MFACConfig,
+    MFQConfig,
+    QMIXConfig,
+    SMFMARLConfig,
+    SQDDPGConfig,
+)
 from jaxswarm.algos.base import AlgorithmConfig, check_config
 
 SELECTION_RIVALS = ("random", "pursuit")  # the reference policies a policy is selected on
@@ -71,7 +78,8 @@ class CollectConfig:
     Attributes:
         num_envs: parallel envs (even: the learner plays red in half, blue in the other half).
         rollout_len: steps per env collected between learning phases.
-        warmup_env_steps: env steps of uniform random learner actions before learning starts.
+        warmup_env_steps: env steps of uniform random learner actions (the algorithm's
+            `random_act`) before learning starts.
     """
 
     num_envs: int = 64
@@ -194,8 +202,8 @@ class TrainConfig:
     """A training run (`jaxswarm.run`, `jaxswarm train`).
 
     Attributes:
-        algo: the algorithm (smfmarl, mfac, maddpg or sqddpg); its section below holds its
-            hyper-parameters.
+        algo: the algorithm (smfmarl, mfac, maddpg, sqddpg, qmix or mfq); its section below
+            holds its hyper-parameters.
         total_env_steps: env steps to collect (rounded up to whole chunks).
         chunk_env_steps: env steps per compiled chunk (then evaluation, metrics, checkpoint).
         checkpoint_every: chunks between checkpoints (the last chunk is always saved).
@@ -204,8 +212,8 @@ class TrainConfig:
         out: the run directory.
         resume: continue the run in `out` from its last checkpoint.
         env, collect, replay, selfplay, select: the run's sections (below).
-        smfmarl, mfac, maddpg, sqddpg: the algorithms' sections, one each: the registry
-            (ALGORITHMS).
+        smfmarl, mfac, maddpg, sqddpg, qmix, mfq: the algorithms' sections, one each: the
+            registry (ALGORITHMS).
     """
 
     algo: str = "smfmarl"
@@ -225,6 +233,8 @@ class TrainConfig:
     mfac: MFACConfig = dataclasses.field(default_factory=MFACConfig)
     maddpg: MADDPGConfig = dataclasses.field(default_factory=MADDPGConfig)
     sqddpg: SQDDPGConfig = dataclasses.field(default_factory=SQDDPGConfig)
+    qmix: QMIXConfig = dataclasses.field(default_factory=QMIXConfig)
+    mfq: MFQConfig = dataclasses.field(default_factory=MFQConfig)
 
     def __post_init__(self):
         half = self.collect.num_envs // 2

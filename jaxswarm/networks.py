@@ -22,6 +22,7 @@ __all__ = [
     "MeanFieldCritic",
     "MemberCritic",
     "MarginalCritic",
+    "QMixer",
     "Rngs",
     "body_frame",
     "split",
@@ -221,6 +222,29 @@ class MarginalCritic(nnx.Module):
         agent = jnp.broadcast_to(agent, joint.shape[:-1] + agent.shape[-1:])
         x = jnp.concatenate([joint, agent], axis=-1)
         return self.rest(jax.nn.relu(z + self.joint_in(x)))[..., 0]
+
+
+class QMixer(nnx.Module):
+    """QMIX's mixing network (Rashid et al. 2018): Q_tot = w₂ᵀ elu(W₁ᵀ q + b₁) + b₂(s), the
+    weights W₁ f32[N, E] and w₂ f32[E] the absolute values of hypernetworks on the global state
+    s, so that ∂Q_tot/∂q_i ≥ 0 for every state.
+
+    Shapes: q f32[..., N], s f32[..., state_dim] -> Q_tot f32[...].
+    """
+
+    def __init__(
+        self, state_dim: int, team_size: int, embed: int, hyper_hidden: int, *, rngs: nnx.Rngs
+    ):
+        self.n, self.embed = team_size, embed
+        self.w1 = MLP([state_dim, hyper_hidden, team_size * embed], rngs=rngs)
+        self.b1 = nnx.Linear(state_dim, embed, rngs=rngs)
+        self.w2 = MLP([state_dim, hyper_hidden, embed], rngs=rngs)
+        self.b2 = MLP([state_dim, embed, 1], rngs=rngs)
+
+    def __call__(self, q: chex.Array, state: chex.Array) -> chex.Array:
+        w1 = jnp.abs(self.w1(state)).reshape(state.shape[:-1] + (self.n, self.embed))
+        hidden = jax.nn.elu(jnp.einsum("...n,...ne->...e", q, w1) + self.b1(state))
+        return jnp.sum(hidden * jnp.abs(self.w2(state)), -1) + self.b2(state)[..., 0]
 
 
 def split(module: nnx.Module):

@@ -13,7 +13,14 @@ Every field can still be overridden on the command line, after the preset is app
 
 from __future__ import annotations
 
-from jaxswarm.algos import MADDPGConfig, MFACConfig, SMFMARLConfig, SQDDPGConfig
+from jaxswarm.algos import (
+    MADDPGConfig,
+    MFACConfig,
+    MFQConfig,
+    QMIXConfig,
+    SMFMARLConfig,
+    SQDDPGConfig,
+)
 from jaxswarm.config import EnvConfig, ReplayConfig, SelectConfig, SelfPlayConfig, TrainConfig
 
 _PAPER_NETWORKS = dict(
@@ -24,6 +31,7 @@ _PAPER_NETWORKS = dict(
     num_critics=1,
     target_noise=0.0,
 )
+_PAPER_VALUE_NETWORKS = dict(gamma=0.99, hidden=(256, 256), egocentric=False)
 
 
 def paper() -> TrainConfig:
@@ -39,6 +47,8 @@ def paper() -> TrainConfig:
         mfac=MFACConfig(**_PAPER_NETWORKS),
         maddpg=MADDPGConfig(**_PAPER_NETWORKS),
         sqddpg=SQDDPGConfig(num_coalitions=5, **_PAPER_NETWORKS),
+        qmix=QMIXConfig(**_PAPER_VALUE_NETWORKS),
+        mfq=MFQConfig(**_PAPER_VALUE_NETWORKS),
     )  # fmt: skip
 
 

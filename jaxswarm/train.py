@@ -155,7 +155,7 @@ def make_collect(config: TrainConfig, env: PursuitEvasion, params: EnvParams, al
             key_learner, key_opponent, key_random, key_env = jax.random.split(key, 4)
             obs_learner, obs_opponent = sides(obs, n)
             a_learner = algo.act(learner_params, obs_learner, key_learner, progress)
-            a_random = jax.random.uniform(key_random, a_learner.shape, minval=-1.0, maxval=1.0)
+            a_random = algo.random_act(key_random, a_learner.shape[:-1])
             a_learner = jnp.where(warm, a_random, a_learner)
             a_opponent = opponents.actions(
                 algo.act, ts.opponents, obs_opponent, key_opponent, progress
@@ -311,11 +311,11 @@ def make_train(config: TrainConfig) -> Trainer:
     def chunk(ts: TrainState) -> tuple[TrainState, dict[str, chex.Array]]:
         ts, metrics = jax.lax.scan(iteration, ts, None, config.iterations_per_chunk)
         totals = {k: jnp.sum(metrics[k]) for k in ("episodes", "wins", "losses")}
-        means = {k: jnp.mean(v) for k, v in metrics.items() if k not in totals}
+        collected = ("learner_reward", "learning")  # averaged over every iteration
+        means = {k: jnp.mean(metrics[k]) for k in collected}
         learning = jnp.maximum(jnp.sum(metrics["learning"]), 1.0)
-        for k in ("critic_loss", "actor_loss", "q_mean", "target_mean"):
-            if k in metrics:  # averaged over the iterations that learnt
-                means[k] = jnp.sum(metrics[k]) / learning
+        for k in set(metrics) - set(totals) - set(collected):  # the algorithm's own metrics
+            means[k] = jnp.sum(metrics[k]) / learning  # over the iterations that learnt
         return ts, dict(totals, **means, env_steps=ts.env_steps, updates=ts.updates)
 
     def train(key: chex.PRNGKey):

@@ -7,6 +7,8 @@ The registry of names is `jaxswarm.config.ALGORITHMS` (the algorithm sections of
 from jaxswarm.algos.base import Algorithm, AlgorithmConfig, TeamBatch
 from jaxswarm.algos.maddpg import MADDPGConfig, make_maddpg
 from jaxswarm.algos.mfac import MFACConfig, make_mfac
+from jaxswarm.algos.mfq import MFQConfig, make_mfq
+from jaxswarm.algos.qmix import QMIXConfig, make_qmix
 from jaxswarm.algos.smfmarl import SMFMARLConfig, make_smfmarl
 from jaxswarm.algos.sqddpg import SQDDPGConfig, make_sqddpg
 
@@ -15,11 +17,15 @@ __all__ = [
     "AlgorithmConfig",
     "MADDPGConfig",
     "MFACConfig",
+    "MFQConfig",
+    "QMIXConfig",
     "SMFMARLConfig",
     "SQDDPGConfig",
     "TeamBatch",
     "make_maddpg",
     "make_mfac",
+    "make_mfq",
+    "make_qmix",
     "make_smfmarl",
     "make_sqddpg",
 ]

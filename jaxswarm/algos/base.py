@@ -12,6 +12,7 @@ from collections.abc import Callable
 from typing import Any, NamedTuple
 
 import chex
+import jax
 
 
 def check_config(name: str, checks: list[tuple[bool, str]]) -> None:
@@ -61,6 +62,11 @@ class TeamBatch(NamedTuple):
     weights: chex.Array
 
 
+def uniform_act(key: chex.PRNGKey, shape: tuple[int, ...]) -> chex.Array:
+    """f32[*shape, 2]: uniform random continuous actions in [-1, 1]."""
+    return jax.random.uniform(key, (*shape, 2), minval=-1.0, maxval=1.0)
+
+
 class Algorithm(NamedTuple):
     """An algorithm as pure functions over its own state pytree (parameters, targets,
     optimiser states).
@@ -73,6 +79,9 @@ class Algorithm(NamedTuple):
     policy(policy_params, obs f32[N, obs_dim], key) -> actions f32[N, 2]: the greedy policy,
         in the same form as the reference policies of `jaxswarm.policies`
     policy_params(algo_state) -> policy_params (what an opponent copy or a checkpoint keeps)
+    random_act(key, shape) -> actions f32[*shape, 2]: the uniform random policy of the
+        algorithm's action space (the warm-up's; continuous by default, the grid for discrete
+        algorithms)
     """
 
     init: Callable[[chex.PRNGKey], Any]
@@ -80,3 +89,4 @@ class Algorithm(NamedTuple):
     update: Callable[[Any, TeamBatch, chex.PRNGKey], tuple[Any, dict[str, chex.Array], chex.Array]]
     policy: Callable[[Any, chex.Array, chex.PRNGKey], chex.Array]
     policy_params: Callable[[Any], Any]
+    random_act: Callable[[chex.PRNGKey, tuple[int, ...]], chex.Array] = uniform_act

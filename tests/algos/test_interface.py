@@ -1,5 +1,7 @@
 """Every registered algorithm honours the `Algorithm` contract the trainer relies on."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -8,13 +10,15 @@ import pytest
 from jaxswarm.config import ALGORITHMS, TrainConfig
 from tests.algos.test_smfmarl import OBS, STATE, B, N, make_batch
 
-SMALL = {"actor_hidden": (8,), "critic_hidden": (8,)}
-KEYS = {"critic_loss", "actor_loss", "q_mean", "target_mean"}
+SMALL = {"actor_hidden": (8,), "critic_hidden": (8,), "hidden": (8,)}
+KEYS = {"critic_loss", "q_mean", "target_mean"}
 
 
 @pytest.mark.parametrize("name", sorted(ALGORITHMS))
 def test_algorithm_acts_updates_and_plays_in_the_trainers_shapes(name):
-    config = getattr(TrainConfig(), name).__class__(**SMALL)
+    cls = getattr(TrainConfig(), name).__class__
+    fields = {f.name for f in dataclasses.fields(cls)}
+    config = cls(**{k: v for k, v in SMALL.items() if k in fields})
     algo = config.build(obs_dim=OBS, state_dim=STATE, team_size=N)
     state = algo.init(jax.random.key(0))
     params = algo.policy_params(state)
@@ -22,7 +26,10 @@ def test_algorithm_acts_updates_and_plays_in_the_trainers_shapes(name):
     explore = algo.act(params, obs, jax.random.key(2), jnp.float32(0.5))
     greedy = algo.policy(params, obs[0], None)
     assert explore.shape == (3, N, 2) and greedy.shape == (N, 2)
-    assert float(jnp.max(jnp.abs(explore))) <= 1 and float(jnp.max(jnp.abs(greedy))) <= 1
+    uniform = algo.random_act(jax.random.key(5), (3, N))
+    assert uniform.shape == (3, N, 2)
+    for a in (explore, greedy, uniform):
+        assert float(jnp.max(jnp.abs(a))) <= 1
     batch = make_batch(jax.random.key(3))
     after, metrics, priorities = jax.jit(algo.update)(state, batch, jax.random.key(4))
     assert KEYS <= set(metrics) and all(np.isfinite(float(metrics[k])) for k in KEYS)

@@ -2,8 +2,9 @@
 
 Each agent's reward is -|a_i - target(o_i)|², the target being the first two features of its
 own observation, and every transition terminates. A deterministic actor trained through its
-critic must move its greedy action onto the target; a sign error, a wrong stop-gradient, a
-target network that never moves or a critic that ignores the actions all fail this.
+critic must move its greedy action onto the target, a discrete policy onto the grid action
+nearest it; a sign error, a wrong stop-gradient, a target network that never moves or a
+critic that ignores the actions all fail this.
 """
 
 import jax
@@ -13,11 +14,15 @@ import pytest
 from jaxswarm.algos import (
     MADDPGConfig,
     MFACConfig,
+    MFQConfig,
+    QMIXConfig,
     SMFMARLConfig,
     SQDDPGConfig,
     TeamBatch,
     make_maddpg,
     make_mfac,
+    make_mfq,
+    make_qmix,
     make_smfmarl,
     make_sqddpg,
 )
@@ -38,8 +43,14 @@ ALGOS = {
     "sqddpg": lambda: make_sqddpg(
         SQDDPGConfig(**{**FAST, "critic_hidden": (64, 64)}), OBS, N * OBS, N
     ),
+    "qmix": lambda: make_qmix(QMIXConfig(hidden=(64,), lr=1e-3), OBS, STATE, N),
+    # the bandit's rewards are O(1): a Boltzmann temperature of that order keeps exploring
+    "mfq": lambda: make_mfq(MFQConfig(hidden=(64,), lr=1e-3, temperature=1.0), OBS, STATE, N),
 }
 STATE_DIM = {"maddpg": N * OBS, "sqddpg": N * OBS}
+# The grid {-1, 0, 1}² is 1/12 per coordinate from a uniform target on average (1/6 in all):
+# the best a discrete policy can do.
+BAR = {"qmix": 0.25, "mfq": 0.25}
 
 
 def bandit_batch(algo, actor, key, state_dim=STATE) -> TeamBatch:
@@ -86,4 +97,4 @@ def test_update_learns_a_per_agent_bandit(name):
     )
     after = greedy_error(algo, algo.policy_params(state))
     assert before > 0.3  # the untrained actor sits near a = 0
-    assert after < 0.05, f"{name}: greedy error {before:.3f} -> {after:.3f}"
+    assert after < BAR.get(name, 0.05), f"{name}: greedy error {before:.3f} -> {after:.3f}"

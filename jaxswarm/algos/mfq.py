@@ -1,0 +1,119 @@
+"""MFQ: mean-field Q-learning (Yang et al. 2018) on the discrete action grid (SPEC §2.5).
+
+Each agent's Q_φ(o_i, ·, ā_{-i}) over the nine grid actions takes ā_{-i} f32[9], the mean
+one-hot action of its alive teammates (one network shared by every agent of both camps), and is
+learnt from the agent's own reward:
+
+    y_i = r_i + γ (1 − terminated) alive′_i Σ_a π̄(a | o′_i) Q_φ̄(o′_i, a, ā′_{-i}),
+
+π̄ the Boltzmann policy softmax(Q_φ̄ / temperature) and ā′_{-i} the mean of the alive
+teammates' next Boltzmann policies given the step's mean field. The policy is Boltzmann in
+`act` and greedy in `policy`; both get each agent's ā_{-i} from the teammates' Boltzmann
+policies at the uniform mean field (a policy sees observations only, so it averages every
+teammate, alive or not).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import chex
+import jax
+import jax.numpy as jnp
+
+from jaxswarm import networks
+from jaxswarm.algos import common, discrete
+from jaxswarm.algos.base import Algorithm, TeamBatch, check_config
+from jaxswarm.algos.discrete import NUM_ACTIONS
+from jaxswarm.algos.mfac import others_mean
+
+
+@dataclasses.dataclass(frozen=True)
+class MFQConfig(discrete.ValueConfig):
+    """MFQ: the value-based hyper-parameters, then its own.
+
+    Attributes:
+        temperature: of the Boltzmann policy softmax(Q / temperature), in acting and in the
+            target's expected value.
+    """
+
+    temperature: float = 0.1
+
+    def __post_init__(self):
+        checks = [(self.temperature > 0, "temperature must be > 0")]
+        check_config("mfq", checks + self.shared_checks())
+
+    def build(self, obs_dim: int, state_dim: int, team_size: int) -> Algorithm:
+        return make_mfq(self, obs_dim, state_dim, team_size)
+
+
+def make_mfq(config: MFQConfig, obs_dim: int, state_dim: int, team_size: int) -> Algorithm:
+    """MFQ for camps of `team_size` agents with observations f32[obs_dim] (the global state
+    is not used: every value is an agent's own)."""
+    del state_dim, team_size
+    features = networks.body_frame if config.egocentric else (lambda obs: obs)
+    width = networks.body_frame_dim(obs_dim) if config.egocentric else obs_dim
+
+    def make(key: chex.PRNGKey) -> networks.MLP:
+        sizes = [width + NUM_ACTIONS, *config.hidden, NUM_ACTIONS]
+        return networks.MLP(sizes, rngs=networks.Rngs(key))
+
+    q_def, _ = networks.split(make(jax.random.key(0)))
+    tx = common.adam(config.lr, config.grad_clip)
+    boltzmann = lambda q: jax.nn.softmax(q / config.temperature, axis=-1)
+
+    def q_values(params, obs, mean_field):
+        """Q_φ(o, ·, ā) f32[..., 9] for ā f32[..., 9]."""
+        x = jnp.concatenate([features(obs), mean_field], axis=-1)
+        return networks.merge(q_def, params)(x)
+
+    def acting_q(params, obs):
+        """Q at each agent's ā_{-i}: the mean of its teammates' Boltzmann policies at the
+        uniform mean field."""
+        uniform = jnp.full(obs.shape[:-1] + (NUM_ACTIONS,), 1.0 / NUM_ACTIONS)
+        everyone = jnp.ones(obs.shape[:-1], bool)
+        mean_field = others_mean(boltzmann(q_values(params, obs, uniform)), everyone)
+        return q_values(params, obs, mean_field)
+
+    def init(key: chex.PRNGKey) -> discrete.ValueState:
+        return discrete.init_state(networks.split(make(key))[1], tx)
+
+    def policy(params, obs: chex.Array, key: chex.PRNGKey) -> chex.Array:
+        del key
+        return discrete.to_action(jnp.argmax(acting_q(params, obs), axis=-1))
+
+    def act(params, obs: chex.Array, key: chex.PRNGKey, progress: chex.Array) -> chex.Array:
+        del progress
+        logits = acting_q(params, obs) / config.temperature
+        return discrete.to_action(jax.random.categorical(key, logits))
+
+    def update(state: discrete.ValueState, batch: TeamBatch, key: chex.PRNGKey):
+        del key
+        alive = batch.alive.astype(jnp.float32)
+        index = discrete.to_index(batch.actions)
+        mean_now = others_mean(jax.nn.one_hot(index, NUM_ACTIONS), batch.alive)
+
+        teammates_next = boltzmann(q_values(state.target, batch.next_obs, mean_now))
+        mean_next = others_mean(teammates_next, batch.next_alive)
+        q_next = q_values(state.target, batch.next_obs, mean_next)
+        v_next = jnp.sum(boltzmann(q_next) * q_next, axis=-1)
+        keep = (1.0 - batch.terminated)[:, None] * batch.next_alive
+        y = jax.lax.stop_gradient(batch.agent_reward + config.gamma * keep * v_next)
+        count = jnp.maximum(jnp.sum(alive), 1.0)
+
+        def loss(params):
+            q = discrete.taken(q_values(params, batch.obs, mean_now), index)
+            weights = batch.weights[:, None] * alive
+            return jnp.sum(weights * (q - y) ** 2) / count, q
+
+        state, loss_q, q = discrete.value_step(tx, state, loss, config.tau)
+        metrics = {
+            "critic_loss": loss_q,
+            "q_mean": jnp.sum(alive * q) / count,
+            "target_mean": jnp.sum(alive * y) / count,
+        }
+        td = jnp.abs(q - y) * alive
+        priorities = jnp.sum(td, -1) / jnp.maximum(jnp.sum(alive, -1), 1.0)
+        return state, metrics, priorities
+
+    return Algorithm(init, act, update, policy, lambda state: state.params, discrete.random_act)

@@ -1,0 +1,130 @@
+"""QMIX (Rashid et al. 2018) on the discrete action grid (SPEC §2.5).
+
+Each agent's Q_θ(o_i, ·) over the nine grid actions (one network shared by every agent of both
+camps) is mixed into the team's
+
+    Q_tot(s, a) = w₂(s)ᵀ elu(W₁(s)ᵀ q + b₁(s)) + b₂(s),   q_i = alive_i Q_θ(o_i, a_i),
+
+W₁ and w₂ the absolute values of hypernetworks on the team-centric global state, so that
+∂Q_tot/∂q_i ≥ 0 and each agent's greedy action is the team's (`networks.QMixer`). The TD
+target of the team reward is
+
+    y = R + γ (1 − terminated) Q̄_tot(s′, q̄′),   q̄′_i = alive′_i Q_θ̄(o′_i, argmax_a Q_θ(o′_i, a))
+
+(double Q-learning: the online network picks, the target network values). Agents act
+ε-greedily, ε annealed linearly from `epsilon_start` to `epsilon_end` over the first
+`epsilon_anneal` of the run. The agent network is feed-forward: an observation holds the
+UAV's own state and its radar contacts, so QMIX's recurrent agent is not needed here.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import chex
+import jax
+import jax.numpy as jnp
+
+from jaxswarm import networks
+from jaxswarm.algos import common, discrete
+from jaxswarm.algos.base import Algorithm, TeamBatch, check_config
+from jaxswarm.algos.discrete import NUM_ACTIONS
+
+
+@dataclasses.dataclass(frozen=True)
+class QMIXConfig(discrete.ValueConfig):
+    """QMIX: the value-based hyper-parameters, then its own.
+
+    Attributes:
+        mixer_embed: width E of the mixing network.
+        hyper_hidden: hidden width of the hypernetworks that make W₁ and w₂.
+        epsilon_start: ε of the ε-greedy exploration at the start of the run, annealed
+            linearly...
+        epsilon_end: ...to this value...
+        epsilon_anneal: ...over this fraction of the run's env steps.
+    """
+
+    mixer_embed: int = 32
+    hyper_hidden: int = 64
+    epsilon_start: float = 1.0
+    epsilon_end: float = 0.05
+    epsilon_anneal: float = 0.3
+
+    def __post_init__(self):
+        checks = [
+            (self.mixer_embed >= 1 and self.hyper_hidden >= 1, "mixer widths must be >= 1"),
+            (
+                0.0 <= self.epsilon_end <= self.epsilon_start <= 1.0,
+                "epsilon must satisfy 0 <= epsilon_end <= epsilon_start <= 1",
+            ),
+            (0.0 < self.epsilon_anneal <= 1.0, "epsilon_anneal must be in (0, 1]"),
+        ]
+        check_config("qmix", checks + self.shared_checks())
+
+    def build(self, obs_dim: int, state_dim: int, team_size: int) -> Algorithm:
+        return make_qmix(self, obs_dim, state_dim, team_size)
+
+    def epsilon(self, progress: chex.Array) -> chex.Array:
+        """ε at `progress` in [0, 1] of the run."""
+        done = jnp.minimum(progress / self.epsilon_anneal, 1.0)
+        return self.epsilon_start + (self.epsilon_end - self.epsilon_start) * done
+
+
+def make_qmix(config: QMIXConfig, obs_dim: int, state_dim: int, team_size: int) -> Algorithm:
+    """QMIX for camps of `team_size` agents with observations f32[obs_dim] and flattened
+    team-centric global states f32[state_dim]."""
+
+    def make(key: chex.PRNGKey):
+        rngs = networks.Rngs(key)
+        agent = networks.Actor(
+            obs_dim, config.hidden, NUM_ACTIONS, rngs=rngs, egocentric=config.egocentric
+        )
+        mixer = networks.QMixer(
+            state_dim, team_size, config.mixer_embed, config.hyper_hidden, rngs=rngs
+        )
+        return networks.split(agent), networks.split(mixer)
+
+    (agent_def, _), (mixer_def, _) = make(jax.random.key(0))
+    tx = common.adam(config.lr, config.grad_clip)
+
+    def q_values(agent, obs):
+        """Q_θ(o, ·) f32[..., 9]."""
+        return networks.merge(agent_def, agent)(obs)
+
+    def mix(mixer, q, state):
+        return networks.merge(mixer_def, mixer)(q, state)
+
+    def init(key: chex.PRNGKey) -> discrete.ValueState:
+        (_, agent), (_, mixer) = make(key)
+        return discrete.init_state({"agent": agent, "mixer": mixer}, tx)
+
+    def policy(agent, obs: chex.Array, key: chex.PRNGKey) -> chex.Array:
+        del key
+        return discrete.to_action(jnp.argmax(q_values(agent, obs), axis=-1))
+
+    def act(agent, obs: chex.Array, key: chex.PRNGKey, progress: chex.Array) -> chex.Array:
+        index = discrete.epsilon_greedy(key, q_values(agent, obs), config.epsilon(progress))
+        return discrete.to_action(index)
+
+    def update(state: discrete.ValueState, batch: TeamBatch, key: chex.PRNGKey):
+        del key
+        pick = jnp.argmax(q_values(state.params["agent"], batch.next_obs), axis=-1)
+        q_next = discrete.taken(q_values(state.target["agent"], batch.next_obs), pick)
+        q_next = jnp.where(batch.next_alive, q_next, 0.0)
+        q_tot_next = mix(state.target["mixer"], q_next, batch.next_state)
+        y = batch.reward + config.gamma * (1.0 - batch.terminated) * q_tot_next
+        y = jax.lax.stop_gradient(y)
+        index = discrete.to_index(batch.actions)
+
+        def loss(params):
+            q = discrete.taken(q_values(params["agent"], batch.obs), index)
+            q_tot = mix(params["mixer"], jnp.where(batch.alive, q, 0.0), batch.state)
+            return jnp.mean(batch.weights * (q_tot - y) ** 2), q_tot
+
+        state, loss_q, q_tot = discrete.value_step(tx, state, loss, config.tau)
+        metrics = {"critic_loss": loss_q, "q_mean": jnp.mean(q_tot), "target_mean": jnp.mean(y)}
+        return state, metrics, jnp.abs(q_tot - y)
+
+    return Algorithm(
+        init, act, update, policy, lambda state: state.params["agent"], discrete.random_act
+    )

@@ -1,0 +1,88 @@
+"""MFQ: hand-computed mean-field targets of the Boltzmann policy, and the Boltzmann policy's
+two limits."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxswarm import networks
+from jaxswarm.algos import MFQConfig, discrete, make_mfq
+from tests.algos.test_qmix import grid_batch
+from tests.algos.test_smfmarl import OBS, STATE, B, N, assert_critic_fits_a_fixed_batch
+
+T = 0.5
+SMALL = MFQConfig(hidden=(16,), gamma=0.9, egocentric=False, temperature=T)
+
+
+def softmax(x):
+    e = np.exp(x - x.max(-1, keepdims=True))
+    return e / e.sum(-1, keepdims=True)
+
+
+def others(values, alive, i):
+    """The mean of values[j] over the alive j != i (0 with none)."""
+    rows = [values[j] for j in range(N) if j != i and alive[j]]
+    return np.mean(rows, axis=0) if rows else np.zeros(values.shape[-1])
+
+
+def test_hand_computed_mean_field_targets():
+    """y_i = r_i + γ alive′_i Σ_a π̄(a|o′_i) Q̄(o′_i, a, ā′_{-i}): ā_{-i} the mean one-hot
+    action of i's alive teammates, ā′_{-i} the mean of their Boltzmann policies at o′ given
+    ā, π̄ the Boltzmann policy; one agent at a time."""
+    algo = make_mfq(SMALL, OBS, STATE, N)
+    state = algo.init(jax.random.key(0))
+    batch = grid_batch(jax.random.key(1), reward=2.0)
+    batch = batch._replace(next_alive=batch.next_alive.at[:, 0].set(False))
+    _, metrics, priorities = jax.jit(algo.update)(state, batch, jax.random.key(2))
+
+    q_def, _ = networks.split(networks.MLP([OBS + 9, 16, 9], rngs=networks.Rngs(0)))
+    target = networks.merge(q_def, state.target)
+    q = lambda o, mean_field: np.asarray(target(jnp.concatenate([o, mean_field])))
+    onehot = np.eye(9)[np.asarray(discrete.to_index(batch.actions))]
+    alive, next_alive = np.asarray(batch.alive), np.asarray(batch.next_alive)
+    agent_reward, next_obs = np.asarray(batch.agent_reward), np.asarray(batch.next_obs)
+    ys = []
+    for b in range(B):
+        mean_now = [others(onehot[b], alive[b], i) for i in range(N)]
+        teammates = np.stack([softmax(q(next_obs[b, j], mean_now[j]) / T) for j in range(N)])
+        for i in range(N):
+            if not alive[b, i]:
+                continue
+            q_next = q(next_obs[b, i], others(teammates, next_alive[b], i))
+            v = float(np.sum(softmax(q_next / T) * q_next))
+            ys.append(agent_reward[b, i] + 0.9 * next_alive[b, i] * v)
+    np.testing.assert_allclose(metrics["target_mean"], np.mean(ys), rtol=1e-5)
+    assert priorities.shape == (B,) and bool(jnp.all(priorities >= 0))
+
+
+def test_boltzmann_acting_is_greedy_when_cold_and_uniform_when_hot():
+    obs = jax.random.normal(jax.random.key(3), (500, N, OBS))
+    for temperature, check in [(1e-4, "greedy"), (1e4, "uniform")]:
+        algo = make_mfq(dataclasses.replace(SMALL, temperature=temperature), OBS, STATE, N)
+        params = algo.policy_params(algo.init(jax.random.key(0)))
+        acted = algo.act(params, obs, jax.random.key(4), jnp.float32(0.5))
+        if check == "greedy":
+            np.testing.assert_array_equal(acted, algo.policy(params, obs, None))
+        else:
+            counts = np.bincount(np.asarray(discrete.to_index(acted)).ravel(), minlength=9)
+            assert np.all(np.abs(counts / counts.sum() - 1 / 9) < 0.03)
+
+
+def test_termination_stops_the_bootstrap():
+    algo = make_mfq(SMALL, OBS, STATE, N)
+    batch = grid_batch(jax.random.key(5), terminated=1.0, reward=2.0)
+    _, metrics, _ = jax.jit(algo.update)(algo.init(jax.random.key(0)), batch, jax.random.key(6))
+    np.testing.assert_allclose(metrics["target_mean"], 2.0 / N, rtol=1e-6)  # y_i = r_i
+
+
+def test_td_loss_decreases_on_a_fixed_batch():
+    algo = make_mfq(dataclasses.replace(SMALL, lr=3e-3), OBS, STATE, N)
+    assert_critic_fits_a_fixed_batch(algo, algo.init(jax.random.key(0)), 5)
+
+
+def test_config_validation():
+    with pytest.raises(ValueError, match="mfq: temperature"):
+        MFQConfig(temperature=0.0)

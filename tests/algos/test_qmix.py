@@ -1,0 +1,141 @@
+"""QMIX: the mixing network is monotonic and computes what its weights say; hand-computed
+double-Q targets; dead agents do not enter Q_tot; ε's schedule."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxswarm import networks
+from jaxswarm.algos import QMIXConfig, discrete, make_qmix
+from tests.algos.test_smfmarl import (
+    OBS,
+    STATE,
+    B,
+    N,
+    assert_critic_fits_a_fixed_batch,
+    make_batch,
+)
+
+SMALL = QMIXConfig(hidden=(16,), mixer_embed=8, hyper_hidden=8, gamma=0.9, egocentric=False)
+
+
+def mixer(seed=0):
+    return networks.QMixer(STATE, N, 8, 8, rngs=networks.Rngs(seed))
+
+
+def grid_batch(key, **kwargs):
+    """A TeamBatch whose actions lie on the grid (as a discrete algorithm's do)."""
+    batch = make_batch(key, **kwargs)
+    return batch._replace(actions=discrete.to_action(discrete.to_index(batch.actions)))
+
+
+def mix_by_hand(net: networks.QMixer, q, state) -> float:
+    """Q_tot in numpy from the mixer's weights: |W₁(s)|, b₁(s), |w₂(s)|, b₂(s)."""
+    p = lambda x: np.asarray(x.value)
+
+    def mlp(m, x):
+        *hidden, last = m.layers
+        for layer in hidden:
+            x = np.maximum(x @ p(layer.kernel) + p(layer.bias), 0)
+        return x @ p(last.kernel) + p(last.bias)
+
+    w1 = np.abs(mlp(net.w1, state)).reshape(N, 8)
+    b1 = state @ p(net.b1.kernel) + p(net.b1.bias)
+    pre = q @ w1 + b1
+    hidden = np.where(pre > 0, pre, np.expm1(pre))  # elu
+    return float(hidden @ np.abs(mlp(net.w2, state)) + mlp(net.b2, state)[0])
+
+
+def test_q_tot_is_monotonic_in_every_agents_q():
+    """∂Q_tot/∂q_i ≥ 0 for random mixers, states and agent values."""
+    for seed in range(4):
+        net = mixer(seed)
+        keys = jax.random.split(jax.random.key(seed), 2)
+        q = 3 * jax.random.normal(keys[0], (64, N))
+        state = 3 * jax.random.normal(keys[1], (64, STATE))
+        grads = jax.jit(jax.vmap(jax.grad(lambda q, s: net(q, s))))(q, state)
+        assert float(jnp.min(grads)) >= 0.0 and float(jnp.max(grads)) > 0.0
+
+
+def test_mixer_computes_its_formula():
+    net = mixer(1)
+    q = np.asarray(jax.random.normal(jax.random.key(2), (N,)))
+    state = np.asarray(jax.random.normal(jax.random.key(3), (STATE,)))
+    expected = mix_by_hand(net, q, state)
+    np.testing.assert_allclose(float(net(jnp.asarray(q), jnp.asarray(state))), expected, rtol=1e-5)
+
+
+def test_hand_computed_double_q_targets():
+    """y = R + γ (1 − terminated) Q̄_tot(s′, q̄′), q̄′_i = alive′_i Q_θ̄(o′_i, argmax Q_θ(o′_i)):
+    the online network picks and the target network values (parameters perturbed so that
+    the two differ)."""
+    algo = make_qmix(SMALL, OBS, STATE, N)
+    state = algo.init(jax.random.key(0))
+    noise = lambda x: x + 0.3 * jax.random.normal(jax.random.key(7), x.shape)
+    state = state.replace(params=jax.tree.map(noise, state.params))
+    batch = grid_batch(jax.random.key(1), reward=2.0)
+    batch = batch._replace(next_alive=batch.next_alive.at[:, 0].set(False))
+    _, metrics, priorities = jax.jit(algo.update)(state, batch, jax.random.key(2))
+
+    agent_def, _ = networks.split(
+        networks.Actor(OBS, (16,), 9, rngs=networks.Rngs(0), egocentric=False)
+    )
+    mixer_def, _ = networks.split(mixer())
+    online = networks.merge(agent_def, state.params["agent"])
+    target = networks.merge(agent_def, state.target["agent"])
+    target_mixer = networks.merge(mixer_def, state.target["mixer"])
+    q_online = np.asarray(online(batch.next_obs))
+    q_target = np.asarray(target(batch.next_obs))
+    ys = []
+    for b in range(B):
+        q = np.array(
+            [
+                q_target[b, i, np.argmax(q_online[b, i])] if batch.next_alive[b, i] else 0.0
+                for i in range(N)
+            ]
+        )
+        ys.append(2.0 + 0.9 * mix_by_hand(target_mixer, q, np.asarray(batch.next_state[b])))
+    np.testing.assert_allclose(metrics["target_mean"], np.mean(ys), rtol=1e-5)
+    assert priorities.shape == (B,) and bool(jnp.all(priorities >= 0))
+
+
+def test_a_dead_agents_action_does_not_enter_q_tot():
+    algo = make_qmix(SMALL, OBS, STATE, N)
+    state, update = algo.init(jax.random.key(0)), jax.jit(algo.update)
+    batch = grid_batch(jax.random.key(3))  # the last agent is not alive
+    with_action = lambda agent, a: batch._replace(actions=batch.actions.at[:, agent].set(a))
+    up, down = jnp.array([1.0, 1.0]), jnp.array([-1.0, -1.0])
+    _, _, p1 = update(state, with_action(-1, up), jax.random.key(4))
+    _, _, p2 = update(state, with_action(-1, down), jax.random.key(4))
+    np.testing.assert_array_equal(p1, p2)
+    _, _, p3 = update(state, with_action(0, up), jax.random.key(4))
+    _, _, p4 = update(state, with_action(0, down), jax.random.key(4))
+    assert not np.allclose(p3, p4)  # an alive agent's action does
+
+
+def test_termination_stops_the_bootstrap():
+    algo = make_qmix(SMALL, OBS, STATE, N)
+    batch = grid_batch(jax.random.key(5), terminated=1.0, reward=2.0)
+    _, metrics, _ = jax.jit(algo.update)(algo.init(jax.random.key(0)), batch, jax.random.key(6))
+    np.testing.assert_allclose(metrics["target_mean"], 2.0, rtol=1e-6)  # y = R
+
+
+def test_td_loss_decreases_on_a_fixed_batch():
+    algo = make_qmix(dataclasses.replace(SMALL, lr=3e-3), OBS, STATE, N)
+    assert_critic_fits_a_fixed_batch(algo, algo.init(jax.random.key(0)), 5)
+
+
+def test_epsilon_anneals_then_stays():
+    config = QMIXConfig(epsilon_start=1.0, epsilon_end=0.1, epsilon_anneal=0.5)
+    for progress, eps in [(0.0, 1.0), (0.25, 0.55), (0.5, 0.1), (0.9, 0.1)]:
+        np.testing.assert_allclose(float(config.epsilon(jnp.float32(progress))), eps, rtol=1e-6)
+
+
+def test_config_validation():
+    with pytest.raises(ValueError, match="qmix: epsilon must"):
+        QMIXConfig(epsilon_start=0.1, epsilon_end=0.5)
+    with pytest.raises(ValueError, match="qmix: lr"):
+        QMIXConfig(lr=0.0)
