@@ -1,0 +1,135 @@
+"""Cost of one update against team size: every registered algorithm at 5, 15, 50 and 100 UAVs a
+side, with its default settings and the trainer's batch (`replay.batch_size` team transitions).
+
+Each (algorithm, team size) update is compiled (its compile time reported), run once, then timed
+`--repeats` times (best taken). Memory is XLA's figure for the compiled update: the temporary
+buffers plus its arguments and outputs (parameters, optimiser state, batch). Mean field exists
+so that the critic's cost need not grow with the team as the joint-action critics' (MADDPG,
+SQDDPG) do; the ratio of the update time at the largest to the smallest-but-one size, against
+the ratio of team sizes, says whether an algorithm's cost grows faster than linearly.
+
+    python experiments/bench_scaling.py                          # every algorithm, 5 15 50 100
+    python experiments/bench_scaling.py --algos smfmarl maddpg --out docs/bench_scaling.json \
+        --plot docs/bench_scaling.png
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import platform
+import time
+
+import jax
+import jax.numpy as jnp
+import tyro
+
+from jaxswarm.algos import TeamBatch
+from jaxswarm.config import ALGORITHMS, TrainConfig
+from jaxswarm.env import GLOBAL_DIM, PursuitEvasion
+
+
+@dataclasses.dataclass(frozen=True)
+class Args:
+    algos: tuple[str, ...] = tuple(sorted(ALGORITHMS))
+    sizes: tuple[int, ...] = (5, 15, 50, 100)
+    repeats: int = 5
+    out: str | None = None  # optional JSON file for the figures
+    plot: str | None = None  # optional PNG of update time against team size
+
+
+def random_batch(key, batch: int, n: int, obs_dim: int, state_dim: int) -> TeamBatch:
+    """A batch of random team transitions, every UAV alive (the most work per update)."""
+    keys = jax.random.split(key, 5)
+    alive = jnp.ones((batch, n), bool)
+    return TeamBatch(
+        obs=jax.random.normal(keys[0], (batch, n, obs_dim)),
+        state=jax.random.normal(keys[1], (batch, state_dim)),
+        actions=jax.random.uniform(keys[2], (batch, n, 2), minval=-1, maxval=1),
+        alive=alive,
+        reward=jnp.ones(batch),
+        agent_reward=jnp.ones((batch, n)) / n,
+        terminated=jnp.zeros(batch),
+        next_obs=jax.random.normal(keys[3], (batch, n, obs_dim)),
+        next_state=jax.random.normal(keys[4], (batch, state_dim)),
+        next_alive=alive,
+        weights=jnp.ones(batch),
+    )
+
+
+def measure(name: str, n: int, repeats: int) -> dict:
+    """Compile, memory and best update time of algorithm `name` at `n` UAVs a side."""
+    config = TrainConfig()
+    env = PursuitEvasion(n, n, config.env.n_obs, config.env.n_obs_allies)
+    state_dim = env.n_agents * GLOBAL_DIM
+    algo = getattr(config, name).build(env.obs_dim, state_dim, n)
+    algo_state = algo.init(jax.random.key(0))
+    batch = random_batch(jax.random.key(1), config.replay.batch_size, n, env.obs_dim, state_dim)
+    key = jax.random.key(2)
+    t0 = time.perf_counter()
+    compiled = jax.jit(algo.update).lower(algo_state, batch, key).compile()
+    compile_s = time.perf_counter() - t0
+    memory = compiled.memory_analysis()
+    mib = None
+    if memory is not None:
+        total = memory.temp_size_in_bytes + memory.argument_size_in_bytes
+        mib = (total + memory.output_size_in_bytes - memory.alias_size_in_bytes) / 2**20
+    jax.block_until_ready(compiled(algo_state, batch, key))
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(compiled(algo_state, batch, key))
+        best = min(best, time.perf_counter() - t0)
+    return {"ms_per_update": 1000 * best, "compile_s": compile_s, "memory_mib": mib}
+
+
+def main(args: Args) -> dict:
+    print(f"devices: {jax.devices()}; {platform.processor() or platform.machine()}")
+    batch = TrainConfig().replay.batch_size
+    print(f"one update of {batch} team transitions, each algorithm's default settings")
+    results = {}
+    for name in args.algos:
+        results[name] = {}
+        for n in args.sizes:
+            r = measure(name, n, args.repeats)
+            results[name][n] = r
+            memory = f"{r['memory_mib']:.0f} MiB" if r["memory_mib"] is not None else "n/a"
+            print(
+                f"{name:8s} {n:4d} a side: {r['ms_per_update']:8.1f} ms/update, {memory}, "
+                f"compiled in {r['compile_s']:.1f} s",
+                flush=True,
+            )
+    if len(args.sizes) >= 2:
+        low, high = (args.sizes[1], args.sizes[-1]) if len(args.sizes) > 2 else args.sizes
+        print(f"\nupdate time {high} / {low} a side (team sizes: x{high / low:.2f}):")
+        for name in args.algos:
+            ratio = results[name][high]["ms_per_update"] / results[name][low]["ms_per_update"]
+            verdict = "at most linear" if ratio <= high / low else "faster than linear"
+            results[name]["ratio"] = {"sizes": [low, high], "time_ratio": ratio}
+            print(f"{name:8s} x{ratio:.2f} ({verdict})")
+    if args.out:
+        with open(args.out, "w") as f:
+            json.dump({"args": dataclasses.asdict(args), "results": results}, f, indent=2)
+    if args.plot:
+        plot(results, args, args.plot)
+    return results
+
+
+def plot(results: dict, args: Args, path: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for name in args.algos:
+        ax.plot(args.sizes, [results[name][n]["ms_per_update"] for n in args.sizes], "o-")
+        ax.annotate(name, (args.sizes[-1], results[name][args.sizes[-1]]["ms_per_update"]))
+    ax.set(xscale="log", yscale="log", xlabel="UAVs a side", ylabel="ms per update")
+    ax.set_title(f"one update of {TrainConfig().replay.batch_size} team transitions")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+
+
+if __name__ == "__main__":
+    main(tyro.cli(Args))
