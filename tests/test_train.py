@@ -1,5 +1,5 @@
 """The self-play trainer (SPEC §2.4) on a tiny config. The module compiles one chunk, vmapped
-over seeds as `jaxswarm.run` runs it, and one chunk of the MFAC trainer's."""
+over seeds as `jaxswarm.run` runs it, and one chunk of the QMIX trainer's."""
 
 import chex
 import jax
@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from jaxswarm import opponents
+from jaxswarm.algos import discrete
 from jaxswarm.train import make_train, sides, team_view, unsides
 from tests.helpers import tiny_config
 
@@ -96,13 +97,15 @@ def test_seeds_in_a_batch_are_independent_runs_with_prioritised_replay(run):
     assert stored.size > 0 and np.unique(stored).size > 1
 
 
-def test_mfac_on_the_same_trainer_with_exploring_starts_and_reward_options():
+def test_a_discrete_algorithm_on_the_same_trainer_with_exploring_starts_and_reward_options():
     """Another algorithm plugs in by name (every algorithm's own contract:
-    tests/algos/test_interface.py); the reward options reach the env, and exploring starts
-    reach the training envs only (evaluation plays the formation game)."""
+    tests/algos/test_interface.py), QMIX on the action grid: its warm-up plays grid actions;
+    the reward options reach the env, and exploring starts reach the training envs only
+    (evaluation plays the formation game)."""
     config = tiny_config(
-        algo="mfac",
+        algo="qmix",
         total_env_steps=96,
+        **{"qmix.hidden": (8,), "qmix.mixer_embed": 4, "qmix.hyper_hidden": 4},
         **{"env.advantage_weight": 0.0, "env.advantage_range": 300.0},
         **{"selfplay.exploring_starts": 1.0},
     )
@@ -115,7 +118,10 @@ def test_mfac_on_the_same_trainer_with_exploring_starts_and_reward_options():
     assert np.abs(red_heading).max() > 0.5  # scattered: not the formation's 0 +- 0.2
     after, metrics = jax.jit(trainer.chunk)(state)
     assert int(metrics["updates"]) > 0 and np.isfinite(float(metrics["critic_loss"]))
-    assert not np.allclose(kernel(state.algo.actor), kernel(after.algo.actor))
+    assert not np.allclose(kernel(trainer.policy(state)), kernel(trainer.policy(after)))
+    size = int(after.buffer.current_index)
+    actions = np.asarray(after.buffer.experience.actions[0, :size])  # warm-up and learning
+    np.testing.assert_array_equal(discrete.to_action(discrete.to_index(actions)), actions)
 
 
 def test_sides_split_the_learner_and_opponent_rows_and_unsides_inverts():

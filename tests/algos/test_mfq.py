@@ -28,15 +28,20 @@ def others(values, alive, i):
     return np.mean(rows, axis=0) if rows else np.zeros(values.shape[-1])
 
 
-def test_hand_computed_mean_field_targets():
+@pytest.fixture(scope="module")
+def built():
+    algo = make_mfq(SMALL, OBS, STATE, N)
+    return algo, algo.init(jax.random.key(0)), jax.jit(algo.update)
+
+
+def test_hand_computed_mean_field_targets(built):
     """y_i = r_i + γ alive′_i Σ_a π̄(a|o′_i) Q̄(o′_i, a, ā′_{-i}): ā_{-i} the mean one-hot
     action of i's alive teammates, ā′_{-i} the mean of their Boltzmann policies at o′ given
     ā, π̄ the Boltzmann policy; one agent at a time."""
-    algo = make_mfq(SMALL, OBS, STATE, N)
-    state = algo.init(jax.random.key(0))
+    _, state, update = built
     batch = grid_batch(jax.random.key(1), reward=2.0)
     batch = batch._replace(next_alive=batch.next_alive.at[:, 0].set(False))
-    _, metrics, priorities = jax.jit(algo.update)(state, batch, jax.random.key(2))
+    _, metrics, priorities = update(state, batch, jax.random.key(2))
 
     q_def, _ = networks.split(networks.MLP([OBS + 9, 16, 9], rngs=networks.Rngs(0)))
     target = networks.merge(q_def, state.target)
@@ -71,10 +76,10 @@ def test_boltzmann_acting_is_greedy_when_cold_and_uniform_when_hot():
             assert np.all(np.abs(counts / counts.sum() - 1 / 9) < 0.03)
 
 
-def test_termination_stops_the_bootstrap():
-    algo = make_mfq(SMALL, OBS, STATE, N)
+def test_termination_stops_the_bootstrap(built):
+    _, state, update = built
     batch = grid_batch(jax.random.key(5), terminated=1.0, reward=2.0)
-    _, metrics, _ = jax.jit(algo.update)(algo.init(jax.random.key(0)), batch, jax.random.key(6))
+    _, metrics, _ = update(state, batch, jax.random.key(6))
     np.testing.assert_allclose(metrics["target_mean"], 2.0 / N, rtol=1e-6)  # y_i = r_i
 
 

@@ -49,6 +49,12 @@ def mix_by_hand(net: networks.QMixer, q, state) -> float:
     return float(hidden @ np.abs(mlp(net.w2, state)) + mlp(net.b2, state)[0])
 
 
+@pytest.fixture(scope="module")
+def built():
+    algo = make_qmix(SMALL, OBS, STATE, N)
+    return algo, algo.init(jax.random.key(0)), jax.jit(algo.update)
+
+
 def test_q_tot_is_monotonic_in_every_agents_q():
     """∂Q_tot/∂q_i ≥ 0 for random mixers, states and agent values."""
     for seed in range(4):
@@ -68,17 +74,16 @@ def test_mixer_computes_its_formula():
     np.testing.assert_allclose(float(net(jnp.asarray(q), jnp.asarray(state))), expected, rtol=1e-5)
 
 
-def test_hand_computed_double_q_targets():
+def test_hand_computed_double_q_targets(built):
     """y = R + γ (1 − terminated) Q̄_tot(s′, q̄′), q̄′_i = alive′_i Q_θ̄(o′_i, argmax Q_θ(o′_i)):
     the online network picks and the target network values (parameters perturbed so that
     the two differ)."""
-    algo = make_qmix(SMALL, OBS, STATE, N)
-    state = algo.init(jax.random.key(0))
+    algo, state, update = built
     noise = lambda x: x + 0.3 * jax.random.normal(jax.random.key(7), x.shape)
     state = state.replace(params=jax.tree.map(noise, state.params))
     batch = grid_batch(jax.random.key(1), reward=2.0)
     batch = batch._replace(next_alive=batch.next_alive.at[:, 0].set(False))
-    _, metrics, priorities = jax.jit(algo.update)(state, batch, jax.random.key(2))
+    _, metrics, priorities = update(state, batch, jax.random.key(2))
 
     agent_def, _ = networks.split(
         networks.Actor(OBS, (16,), 9, rngs=networks.Rngs(0), egocentric=False)
@@ -89,22 +94,22 @@ def test_hand_computed_double_q_targets():
     target_mixer = networks.merge(mixer_def, state.target["mixer"])
     q_online = np.asarray(online(batch.next_obs))
     q_target = np.asarray(target(batch.next_obs))
+    next_alive, next_state = np.asarray(batch.next_alive), np.asarray(batch.next_state)
     ys = []
     for b in range(B):
         q = np.array(
             [
-                q_target[b, i, np.argmax(q_online[b, i])] if batch.next_alive[b, i] else 0.0
+                q_target[b, i, np.argmax(q_online[b, i])] if next_alive[b, i] else 0.0
                 for i in range(N)
             ]
         )
-        ys.append(2.0 + 0.9 * mix_by_hand(target_mixer, q, np.asarray(batch.next_state[b])))
+        ys.append(2.0 + 0.9 * mix_by_hand(target_mixer, q, next_state[b]))
     np.testing.assert_allclose(metrics["target_mean"], np.mean(ys), rtol=1e-5)
     assert priorities.shape == (B,) and bool(jnp.all(priorities >= 0))
 
 
-def test_a_dead_agents_action_does_not_enter_q_tot():
-    algo = make_qmix(SMALL, OBS, STATE, N)
-    state, update = algo.init(jax.random.key(0)), jax.jit(algo.update)
+def test_a_dead_agents_action_does_not_enter_q_tot(built):
+    _, state, update = built
     batch = grid_batch(jax.random.key(3))  # the last agent is not alive
     with_action = lambda agent, a: batch._replace(actions=batch.actions.at[:, agent].set(a))
     up, down = jnp.array([1.0, 1.0]), jnp.array([-1.0, -1.0])
@@ -116,10 +121,10 @@ def test_a_dead_agents_action_does_not_enter_q_tot():
     assert not np.allclose(p3, p4)  # an alive agent's action does
 
 
-def test_termination_stops_the_bootstrap():
-    algo = make_qmix(SMALL, OBS, STATE, N)
+def test_termination_stops_the_bootstrap(built):
+    _, state, update = built
     batch = grid_batch(jax.random.key(5), terminated=1.0, reward=2.0)
-    _, metrics, _ = jax.jit(algo.update)(algo.init(jax.random.key(0)), batch, jax.random.key(6))
+    _, metrics, _ = update(state, batch, jax.random.key(6))
     np.testing.assert_allclose(metrics["target_mean"], 2.0, rtol=1e-6)  # y = R
 
 

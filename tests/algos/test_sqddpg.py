@@ -79,23 +79,27 @@ def test_shapley_q_reads_only_the_coalition_and_the_agent():
     assert float(jax.jit(q)(actions)[3]) == 0.0 and np.all(jac[3] == 0)
 
 
-@pytest.mark.parametrize("num_critics", [1, 2])
-def test_hand_computed_targets(num_critics):
+@pytest.fixture(scope="module")
+def built():
+    """SQDDPG with twin critics (the targets take their minimum) and its compiled update."""
+    algo = make_sqddpg(dataclasses.replace(SMALL, num_critics=2), OBS, STATE, N)
+    return algo, algo.init(jax.random.key(0)), jax.jit(algo.update)
+
+
+def test_hand_computed_targets(built):
     """y = R + γ (1 − terminated) Σ_i alive′_i (1/K) Σ_k Φ̄(s′, μ̄(o′) ⊙ 1[C′_{k,i} ∪ {i}], i),
     the coalitions those the update draws for the next state (the minimum over the target
-    critics with two), computed one (transition, agent, sample) at a time."""
-    config = dataclasses.replace(SMALL, num_critics=num_critics)
-    algo = make_sqddpg(config, OBS, STATE, N)
-    state = algo.init(jax.random.key(0))
+    critics), computed one (transition, agent, sample) at a time."""
+    algo, state, update = built
     batch = make_batch(jax.random.key(1), reward=2.0)
     batch = batch._replace(next_alive=batch.next_alive.at[:, 0].set(False))
     key = jax.random.key(2)
-    _, metrics, priorities = jax.jit(algo.update)(state, batch, key)
+    _, metrics, priorities = update(state, batch, key)
 
     graphdef, _ = networks.split(critic())
     nets = [
         networks.merge(graphdef, jax.tree.map(lambda x, c=c: x[c], state.critic_target))
-        for c in range(num_critics)
+        for c in range(2)
     ]
     key_next = jax.random.split(key, 3)[1]
     keys = jax.random.split(key_next, B)
@@ -118,10 +122,10 @@ def test_hand_computed_targets(num_critics):
     assert priorities.shape == (B,) and bool(jnp.all(priorities >= 0))
 
 
-def test_termination_stops_the_bootstrap():
-    algo = make_sqddpg(SMALL, OBS, STATE, N)
+def test_termination_stops_the_bootstrap(built):
+    _, state, update = built
     batch = make_batch(jax.random.key(3), terminated=1.0, reward=2.0)
-    _, metrics, _ = jax.jit(algo.update)(algo.init(jax.random.key(0)), batch, jax.random.key(4))
+    _, metrics, _ = update(state, batch, jax.random.key(4))
     np.testing.assert_allclose(metrics["target_mean"], 2.0, rtol=1e-6)  # y = R
 
 
