@@ -1,5 +1,5 @@
 """The self-play trainer (SPEC §2.4) on a tiny config. The module compiles one chunk, vmapped
-over seeds as `jaxswarm.run` runs it, and one chunk of the QMIX trainer's."""
+over seeds as `jaxswarm.run` runs it, of QMIX (a second algorithm on the trainer)."""
 
 import chex
 import jax
@@ -11,10 +11,17 @@ from jaxswarm.algos import discrete
 from jaxswarm.train import make_train, sides, team_view, unsides
 from tests.helpers import tiny_config
 
-# prioritised replay (its priorities change inside the learning scan, which vmap must carry)
-# and 3-step episodes (truncation within every chunk)
-CONFIG = tiny_config(**{"replay.prioritised": True, "env.max_steps": 3})
-kernel = lambda actor: np.asarray(actor["mlp"]["layers"][0]["kernel"].value)
+# QMIX (the trainer runs any algorithm alike; SMFMARL's run is the runner's tests'),
+# prioritised replay (its priorities change inside the learning scan, which vmap must carry),
+# 3-step episodes (truncation within every chunk), scattered starts and reward options
+CONFIG = tiny_config(
+    algo="qmix",
+    **{"qmix.hidden": (8,), "qmix.mixer_embed": 4, "qmix.hyper_hidden": 4},
+    **{"replay.prioritised": True, "env.max_steps": 3, "selfplay.exploring_starts": 1.0},
+    **{"env.advantage_weight": 0.0, "env.advantage_range": 300.0},
+)
+kernel = lambda policy: np.asarray(policy["mlp"]["layers"][0]["kernel"].value)
+actor = lambda state: kernel(state.algo.params["agent"])  # QMIX's policy parameters
 tree = lambda state: np.asarray(state.buffer.sum_tree_state.nodes)
 
 
@@ -45,7 +52,7 @@ def test_chunks_count_steps_and_updates_and_compile_once(run):
     assert int(metrics[0]["updates"]) == iters - 2
     assert int(metrics[2]["updates"]) == 3 * iters - 2
     assert tiny_config(total_env_steps=3 * per_chunk).num_updates == int(metrics[2]["updates"])
-    assert not np.allclose(kernel(states[0].algo.actor), kernel(states[3].algo.actor))
+    assert not np.allclose(actor(states[0]), actor(states[3]))
     assert all(np.isfinite(float(m["critic_loss"])) for m in metrics)
 
 
@@ -56,11 +63,11 @@ def test_opponent_pool_is_replaced_at_its_interval_and_keeps_the_initial_policy(
     assert int(final.swaps) == 3 * CONFIG.steps_per_chunk // 64
     assert int(final.last_swap) == 64 * int(final.swaps)
     snapshots = kernel(final.snapshots)
-    np.testing.assert_array_equal(snapshots[0], kernel(states[0].algo.actor))  # initial, kept
-    assert not np.allclose(snapshots[1], kernel(states[0].algo.actor))
+    np.testing.assert_array_equal(snapshots[0], actor(states[0]))  # initial, kept
+    assert not np.allclose(snapshots[1], actor(states[0]))
     # the latest snapshot is a frozen learner, older than the live one
     latest = kernel(opponents.latest(final))
-    assert not np.allclose(latest, kernel(states[3].algo.actor))
+    assert not np.allclose(latest, actor(states[3]))
 
 
 def test_buffer_keeps_the_real_final_state_on_truncation(run):
@@ -86,8 +93,8 @@ def test_seeds_in_a_batch_are_independent_runs_with_prioritised_replay(run):
     parts = lambda s: (s.algo, s.buffer, s.opponents)
     for a, b in zip(jax.tree.leaves(parts(first(other))), jax.tree.leaves(parts(states[1]))):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-6, atol=1e-7)
-    seed_1, seed_2 = (kernel(s.algo.actor)[1] for s in (batched[1], other))
-    assert not np.allclose(seed_1, kernel(states[1].algo.actor))
+    seed_1, seed_2 = (actor(s)[1] for s in (batched[1], other))
+    assert not np.allclose(seed_1, actor(states[1]))
     assert not np.allclose(seed_2, seed_1)
     # every item enters at the running maximum priority; the updates gave the sampled ones
     # their TD errors, so the stored priorities are no longer all alike
@@ -97,30 +104,19 @@ def test_seeds_in_a_batch_are_independent_runs_with_prioritised_replay(run):
     assert stored.size > 0 and np.unique(stored).size > 1
 
 
-def test_a_discrete_algorithm_on_the_same_trainer_with_exploring_starts_and_reward_options():
-    """Another algorithm plugs in by name (every algorithm's own contract:
-    tests/algos/test_interface.py), QMIX on the action grid: its warm-up plays grid actions;
-    the reward options reach the env, and exploring starts reach the training envs only
-    (evaluation plays the formation game)."""
-    config = tiny_config(
-        algo="qmix",
-        total_env_steps=96,
-        **{"qmix.hidden": (8,), "qmix.mixer_embed": 4, "qmix.hyper_hidden": 4},
-        **{"env.advantage_weight": 0.0, "env.advantage_range": 300.0},
-        **{"selfplay.exploring_starts": 1.0},
-    )
-    trainer = make_train(config)
+def test_a_discrete_algorithm_plugs_in_with_exploring_starts_and_reward_options(run):
+    """Another algorithm than the default plugs in by name (every algorithm's own contract:
+    tests/algos/test_interface.py), QMIX on the action grid: its warm-up and its learning
+    play grid actions; the reward options reach the env, and exploring starts reach the
+    training envs only (evaluation plays the formation game)."""
+    trainer, states, *_ = run
     assert float(trainer.params.advantage_weight) == 0.0
     assert float(trainer.params.advantage_range) == 300.0
     assert float(trainer.params.spawn_scatter) == 0.0
-    state = trainer.init(jax.random.key(3))
-    red_heading = np.asarray(state.env_state.heading[:, :2])
+    red_heading = np.asarray(states[0].env_state.heading[:, :2])
     assert np.abs(red_heading).max() > 0.5  # scattered: not the formation's 0 +- 0.2
-    after, metrics = jax.jit(trainer.chunk)(state)
-    assert int(metrics["updates"]) > 0 and np.isfinite(float(metrics["critic_loss"]))
-    assert not np.allclose(kernel(trainer.policy(state)), kernel(trainer.policy(after)))
-    size = int(after.buffer.current_index)
-    actions = np.asarray(after.buffer.experience.actions[0, :size])  # warm-up and learning
+    size = int(states[3].buffer.current_index)
+    actions = np.asarray(states[3].buffer.experience.actions[0, :size])
     np.testing.assert_array_equal(discrete.to_action(discrete.to_index(actions)), actions)
 
 

@@ -35,14 +35,13 @@ ALGOS = {
     "smfmarl": lambda: make_smfmarl(SMFMARLConfig(**FAST), OBS, STATE, N),
     "smfmarl-team": lambda: make_smfmarl(SMFMARLConfig(**FAST, critic_view="team"), OBS, STATE, N),
     "mfac": lambda: make_mfac(MFACConfig(**FAST), OBS, STATE, N),
-    # the joint critics value all N actions from the state, which holds every observation
+    # the joint critic values all N actions from the state, which holds every observation
     # here; a second hidden layer fits that sum of N quadratics
     "maddpg": lambda: make_maddpg(
         MADDPGConfig(**{**FAST, "critic_hidden": (64, 64)}), OBS, N * OBS, N
     ),
-    "sqddpg": lambda: make_sqddpg(
-        SQDDPGConfig(**{**FAST, "critic_hidden": (64, 64)}), OBS, N * OBS, N
-    ),
+    # each marginal contribution is told its agent, so one layer fits its own quadratic
+    "sqddpg": lambda: make_sqddpg(SQDDPGConfig(**FAST), OBS, N * OBS, N),
     "qmix": lambda: make_qmix(QMIXConfig(hidden=(64,), lr=1e-3), OBS, STATE, N),
     # the bandit's rewards are O(1): a Boltzmann temperature of that order keeps exploring
     "mfq": lambda: make_mfq(MFQConfig(hidden=(64,), lr=1e-3, temperature=1.0), OBS, STATE, N),
