@@ -1,5 +1,6 @@
 """Cost of one update against team size: every registered algorithm at 5, 15, 50 and 100 UAVs a
-side, with its default settings and the trainer's batch (`replay.batch_size` team transitions).
+side, with its default settings and the trainer's batch (`replay.batch_size` team transitions),
+and SMFMARL's team view (SPEC §2.3) beside its default agent view.
 
 Each (algorithm, team size) update is compiled (its compile time reported), run once, then timed
 `--repeats` times (best taken). Memory is XLA's figure for the compiled update: the temporary
@@ -28,10 +29,13 @@ from jaxswarm.algos import TeamBatch
 from jaxswarm.config import ALGORITHMS, TrainConfig
 from jaxswarm.env import GLOBAL_DIM, PursuitEvasion
 
+# variants beside the registered algorithms: name -> (algorithm, its section's overrides)
+VARIANTS = {"smfmarl-team": ("smfmarl", {"critic_view": "team"})}
+
 
 @dataclasses.dataclass(frozen=True)
 class Args:
-    algos: tuple[str, ...] = tuple(sorted(ALGORITHMS))
+    algos: tuple[str, ...] = (*sorted(ALGORITHMS), *VARIANTS)
     sizes: tuple[int, ...] = (5, 15, 50, 100)
     repeats: int = 5
     out: str | None = None  # optional JSON file for the figures
@@ -62,7 +66,9 @@ def measure(name: str, n: int, repeats: int) -> dict:
     config = TrainConfig()
     env = PursuitEvasion(n, n, config.env.n_obs, config.env.n_obs_allies)
     state_dim = env.n_agents * GLOBAL_DIM
-    algo = getattr(config, name).build(env.obs_dim, state_dim, n)
+    section, changes = VARIANTS.get(name, (name, {}))
+    algo_config = dataclasses.replace(getattr(config, section), **changes)
+    algo = algo_config.build(env.obs_dim, state_dim, n)
     algo_state = algo.init(jax.random.key(0))
     batch = random_batch(jax.random.key(1), config.replay.batch_size, n, env.obs_dim, state_dim)
     key = jax.random.key(2)
@@ -95,7 +101,7 @@ def main(args: Args) -> dict:
             results[name][n] = r
             memory = f"{r['memory_mib']:.0f} MiB" if r["memory_mib"] is not None else "n/a"
             print(
-                f"{name:8s} {n:4d} a side: {r['ms_per_update']:8.1f} ms/update, {memory}, "
+                f"{name:12s} {n:4d} a side: {r['ms_per_update']:8.1f} ms/update, {memory}, "
                 f"compiled in {r['compile_s']:.1f} s",
                 flush=True,
             )
@@ -106,7 +112,7 @@ def main(args: Args) -> dict:
             ratio = results[name][high]["ms_per_update"] / results[name][low]["ms_per_update"]
             verdict = "at most linear" if ratio <= high / low else "faster than linear"
             results[name]["ratio"] = {"sizes": [low, high], "time_ratio": ratio}
-            print(f"{name:8s} x{ratio:.2f} ({verdict})")
+            print(f"{name:12s} x{ratio:.2f} ({verdict})")
     if args.out:
         with open(args.out, "w") as f:
             json.dump({"args": dataclasses.asdict(args), "results": results}, f, indent=2)
