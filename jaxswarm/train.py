@@ -314,7 +314,7 @@ def make_train(config: TrainConfig) -> Trainer:
         collected = ("learner_reward", "learning")  # averaged over every iteration
         means = {k: jnp.mean(metrics[k]) for k in collected}
         learning = jnp.maximum(jnp.sum(metrics["learning"]), 1.0)
-        for k in set(metrics) - set(totals) - set(collected):  # the algorithm's own metrics
+        for k in sorted(set(metrics) - set(totals) - set(collected)):  # the algorithm's own
             means[k] = jnp.sum(metrics[k]) / learning  # over the iterations that learnt
         return ts, dict(totals, **means, env_steps=ts.env_steps, updates=ts.updates)
 
