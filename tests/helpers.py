@@ -72,3 +72,17 @@ def tiny_config(**changes):
     from tests.tiny import TINY
 
     return override(TINY, changes) if changes else TINY
+
+
+def numpy_dense(layer, x):
+    """An nnx.Linear layer in numpy: x @ kernel (+ bias)."""
+    y = x @ np.asarray(layer.kernel.value)
+    return y if layer.bias is None else y + np.asarray(layer.bias.value)
+
+
+def numpy_mlp(mlp, x):
+    """`networks.MLP` in numpy from its weights: dense layers with ReLU between them."""
+    *hidden, last = mlp.layers
+    for layer in hidden:
+        x = np.maximum(numpy_dense(layer, x), 0)
+    return numpy_dense(last, x)

@@ -18,6 +18,7 @@ from tests.algos.test_smfmarl import (
     assert_critic_fits_a_fixed_batch,
     make_batch,
 )
+from tests.helpers import numpy_dense, numpy_mlp
 
 SMALL = QMIXConfig(hidden=(16,), mixer_embed=8, hyper_hidden=8, gamma=0.9, egocentric=False)
 
@@ -34,19 +35,10 @@ def grid_batch(key, **kwargs):
 
 def mix_by_hand(net: networks.QMixer, q, state) -> float:
     """Q_tot in numpy from the mixer's weights: |W₁(s)|, b₁(s), |w₂(s)|, b₂(s)."""
-    p = lambda x: np.asarray(x.value)
-
-    def mlp(m, x):
-        *hidden, last = m.layers
-        for layer in hidden:
-            x = np.maximum(x @ p(layer.kernel) + p(layer.bias), 0)
-        return x @ p(last.kernel) + p(last.bias)
-
-    w1 = np.abs(mlp(net.w1, state)).reshape(N, 8)
-    b1 = state @ p(net.b1.kernel) + p(net.b1.bias)
-    pre = q @ w1 + b1
+    w1 = np.abs(numpy_mlp(net.w1, state)).reshape(N, 8)
+    pre = q @ w1 + numpy_dense(net.b1, state)
     hidden = np.where(pre > 0, pre, np.expm1(pre))  # elu
-    return float(hidden @ np.abs(mlp(net.w2, state)) + mlp(net.b2, state)[0])
+    return float(hidden @ np.abs(numpy_mlp(net.w2, state)) + numpy_mlp(net.b2, state)[0])
 
 
 @pytest.fixture(scope="module")

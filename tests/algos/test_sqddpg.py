@@ -20,6 +20,7 @@ from tests.algos.test_smfmarl import (
     assert_critic_fits_a_fixed_batch,
     make_batch,
 )
+from tests.helpers import numpy_dense, numpy_mlp
 
 K = 3
 SMALL = SQDDPGConfig(
@@ -33,15 +34,9 @@ def critic(seed=0):
 
 def contribution(net: networks.MarginalCritic, state, joint, agent) -> float:
     """Φ̂(s, joint, agent) in numpy from the network's weights: the MLP on [s, joint, one-hot]."""
-    p = lambda x: np.asarray(x.value)
     x = np.concatenate([np.asarray(joint).reshape(-1), np.eye(N)[agent]])
-    h = np.maximum(
-        state @ p(net.state_in.kernel) + p(net.state_in.bias) + x @ p(net.joint_in.kernel), 0
-    )
-    *hidden, last = net.rest.layers
-    for layer in hidden:
-        h = np.maximum(h @ p(layer.kernel) + p(layer.bias), 0)
-    return float((h @ p(last.kernel) + p(last.bias))[0])
+    h = np.maximum(numpy_dense(net.state_in, state) + numpy_dense(net.joint_in, x), 0)
+    return float(numpy_mlp(net.rest, h)[0])
 
 
 def test_coalition_joints_zero_every_action_outside_the_coalition_and_the_agent():
