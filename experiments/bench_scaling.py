@@ -1,6 +1,9 @@
 """Cost of one update against team size: every registered algorithm at 5, 15, 50 and 100 UAVs a
-side, with its default settings and the trainer's batch (`replay.batch_size` team transitions),
-and SMFMARL's team view (SPEC §2.3) beside its default agent view.
+side, with its default settings and the trainer's batch, and SMFMARL's team view (SPEC §2.3)
+beside its default agent view. An off-policy update is one gradient step on `replay.batch_size`
+team transitions (the trainer makes `replay.updates_per_rollout` of them per collection phase);
+an on-policy update is the whole learning of one phase: its epochs and minibatches over
+`collect.rollout_len` x `collect.num_envs` team transitions.
 
 Each (algorithm, team size) update is compiled (its compile time reported), run once, then timed
 `--repeats` times (best taken). Memory is XLA's figure for the compiled update: the temporary
@@ -42,22 +45,24 @@ class Args:
     plot: str | None = None  # optional PNG of update time against team size
 
 
-def random_batch(key, batch: int, n: int, obs_dim: int, state_dim: int) -> TeamBatch:
-    """A batch of random team transitions, every UAV alive (the most work per update)."""
+def random_batch(key, lead: tuple[int, ...], n: int, obs_dim: int, state_dim: int) -> TeamBatch:
+    """Random team transitions of leading shape `lead`, every UAV alive (the most work per
+    update)."""
     keys = jax.random.split(key, 5)
-    alive = jnp.ones((batch, n), bool)
+    alive = jnp.ones((*lead, n), bool)
     return TeamBatch(
-        obs=jax.random.normal(keys[0], (batch, n, obs_dim)),
-        state=jax.random.normal(keys[1], (batch, state_dim)),
-        actions=jax.random.uniform(keys[2], (batch, n, 2), minval=-1, maxval=1),
+        obs=jax.random.normal(keys[0], (*lead, n, obs_dim)),
+        state=jax.random.normal(keys[1], (*lead, state_dim)),
+        actions=jax.random.uniform(keys[2], (*lead, n, 2), minval=-1, maxval=1),
         alive=alive,
-        reward=jnp.ones(batch),
-        agent_reward=jnp.ones((batch, n)) / n,
-        terminated=jnp.zeros(batch),
-        next_obs=jax.random.normal(keys[3], (batch, n, obs_dim)),
-        next_state=jax.random.normal(keys[4], (batch, state_dim)),
+        reward=jnp.ones(lead),
+        agent_reward=jnp.ones((*lead, n)) / n,
+        terminated=jnp.zeros(lead),
+        next_obs=jax.random.normal(keys[3], (*lead, n, obs_dim)),
+        next_state=jax.random.normal(keys[4], (*lead, state_dim)),
         next_alive=alive,
-        weights=jnp.ones(batch),
+        done=jnp.zeros(lead),
+        weights=jnp.ones(lead),
     )
 
 
@@ -70,7 +75,9 @@ def measure(name: str, n: int, repeats: int) -> dict:
     algo_config = dataclasses.replace(getattr(config, section), **changes)
     algo = algo_config.build(env.obs_dim, state_dim, n)
     algo_state = algo.init(jax.random.key(0))
-    batch = random_batch(jax.random.key(1), config.replay.batch_size, n, env.obs_dim, state_dim)
+    phase = (config.collect.rollout_len, config.collect.num_envs)
+    lead = phase if algo.on_policy else (config.replay.batch_size,)
+    batch = random_batch(jax.random.key(1), lead, n, env.obs_dim, state_dim)
     key = jax.random.key(2)
     t0 = time.perf_counter()
     compiled = jax.jit(algo.update).lower(algo_state, batch, key).compile()
@@ -91,8 +98,12 @@ def measure(name: str, n: int, repeats: int) -> dict:
 
 def main(args: Args) -> dict:
     print(f"devices: {jax.devices()}; {platform.processor() or platform.machine()}")
-    batch = TrainConfig().replay.batch_size
-    print(f"one update of {batch} team transitions, each algorithm's default settings")
+    config = TrainConfig()
+    phase = config.collect.rollout_len * config.collect.num_envs
+    print(
+        f"one update, each algorithm's default settings: off policy a step on "
+        f"{config.replay.batch_size} team transitions, on policy a phase's epochs on {phase}"
+    )
     results = {}
     for name in args.algos:
         results[name] = {}
@@ -132,7 +143,7 @@ def plot(results: dict, args: Args, path: str) -> None:
         ax.plot(args.sizes, [results[name][n]["ms_per_update"] for n in args.sizes], "o-")
         ax.annotate(name, (args.sizes[-1], results[name][args.sizes[-1]]["ms_per_update"]))
     ax.set(xscale="log", yscale="log", xlabel="UAVs a side", ylabel="ms per update")
-    ax.set_title(f"one update of {TrainConfig().replay.batch_size} team transitions")
+    ax.set_title("one update (off policy: one step; on policy: one phase's epochs)")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
 

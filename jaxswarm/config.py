@@ -19,7 +19,9 @@ import math
 from typing import Any, Literal
 
 from jaxswarm.algos import (
+    COMAConfig,
     MADDPGConfig,
+    MAPPOConfig,
     MFACConfig,
     MFQConfig,
     QMIXConfig,
@@ -202,8 +204,8 @@ class TrainConfig:
     """A training run (`jaxswarm.run`, `jaxswarm train`).
 
     Attributes:
-        algo: the algorithm (smfmarl, mfac, maddpg, sqddpg, qmix or mfq); its section below
-            holds its hyper-parameters.
+        algo: the algorithm (smfmarl, mfac, maddpg, sqddpg, qmix, mfq, coma or mappo); its
+            section below holds its hyper-parameters.
         total_env_steps: env steps to collect (rounded up to whole chunks).
         chunk_env_steps: env steps per compiled chunk (then evaluation, metrics, checkpoint).
         checkpoint_every: chunks between checkpoints (the last chunk is always saved).
@@ -212,8 +214,8 @@ class TrainConfig:
         out: the run directory.
         resume: continue the run in `out` from its last checkpoint.
         env, collect, replay, selfplay, select: the run's sections (below).
-        smfmarl, mfac, maddpg, sqddpg, qmix, mfq: the algorithms' sections, one each: the
-            registry (ALGORITHMS).
+        smfmarl, mfac, maddpg, sqddpg, qmix, mfq, coma, mappo: the algorithms' sections, one
+            each: the registry (ALGORITHMS).
     """
 
     algo: str = "smfmarl"
@@ -235,6 +237,8 @@ class TrainConfig:
     sqddpg: SQDDPGConfig = dataclasses.field(default_factory=SQDDPGConfig)
     qmix: QMIXConfig = dataclasses.field(default_factory=QMIXConfig)
     mfq: MFQConfig = dataclasses.field(default_factory=MFQConfig)
+    coma: COMAConfig = dataclasses.field(default_factory=COMAConfig)
+    mappo: MAPPOConfig = dataclasses.field(default_factory=MAPPOConfig)
 
     def __post_init__(self):
         half = self.collect.num_envs // 2
@@ -250,6 +254,12 @@ class TrainConfig:
                     self.replay.buffer_size >= 2 * self.steps_per_iteration,
                     "replay.buffer_size must hold at least one collection phase "
                     "(2 * collect.num_envs * collect.rollout_len team transitions)",
+                ),
+                (
+                    getattr(getattr(self, self.algo, None), "num_minibatches", 1)
+                    <= self.steps_per_iteration,
+                    f"{self.algo}.num_minibatches must be <= collect.num_envs * "
+                    "collect.rollout_len (the env steps of one collection phase)",
                 ),
                 (
                     half % self.selfplay.pool == 0,

@@ -14,7 +14,9 @@ Every field can still be overridden on the command line, after the preset is app
 from __future__ import annotations
 
 from jaxswarm.algos import (
+    COMAConfig,
     MADDPGConfig,
+    MAPPOConfig,
     MFACConfig,
     MFQConfig,
     QMIXConfig,
@@ -32,6 +34,9 @@ _PAPER_NETWORKS = dict(
     target_noise=0.0,
 )
 _PAPER_VALUE_NETWORKS = dict(gamma=0.99, hidden=(256, 256), egocentric=False)
+_PAPER_POLICY_NETWORKS = dict(
+    gamma=0.99, actor_hidden=(256, 256), critic_hidden=(256, 256), egocentric=False
+)
 
 
 def paper() -> TrainConfig:
@@ -49,6 +54,8 @@ def paper() -> TrainConfig:
         sqddpg=SQDDPGConfig(num_coalitions=5, **_PAPER_NETWORKS),
         qmix=QMIXConfig(**_PAPER_VALUE_NETWORKS),
         mfq=MFQConfig(**_PAPER_VALUE_NETWORKS),
+        coma=COMAConfig(**_PAPER_POLICY_NETWORKS),
+        mappo=MAPPOConfig(**_PAPER_POLICY_NETWORKS),
     )  # fmt: skip
 
 

@@ -12,10 +12,13 @@
 These are the compiled core; `jaxswarm.run` adds evaluation, selection of the output policy,
 checkpoints and metrics around them, as `jaxswarm train` runs them.
 
-One iteration collects `rollout_len` steps of `num_envs` envs (a `lax.scan`), adds them to the
-buffer, then runs `updates_per_rollout` updates (a `lax.scan`). In half the envs the learner
-plays red, in the other half blue; the opposing camp acts with a frozen snapshot of the
-learner's policy (`jaxswarm.opponents`). Both camps explore as the algorithm's `act` does.
+One iteration collects `rollout_len` steps of `num_envs` envs (a `lax.scan`), then learns as
+the algorithm's data path says: off policy, it adds them to the buffer and runs
+`updates_per_rollout` updates (a `lax.scan`) on sampled batches; on policy, it runs one
+update on the learner's trajectories just collected (`updates` counts these calls). In half
+the envs the learner plays red, in the other half blue; the opposing camp acts with a frozen
+snapshot of the learner's policy (`jaxswarm.opponents`). Both camps explore as the
+algorithm's `act` does.
 
 Replay stores one joint item per env step: the compact env state before and after the step, all
 agents' actions and rewards. A sampled item is read from both camps' frames (observations and
@@ -116,6 +119,7 @@ def team_view(
         next_obs=next_obs[:, rows],
         next_state=flat(items.next_state),
         next_alive=items.next_state.alive[:, rows],
+        done=(items.terminated | (items.next_state.t >= params.max_steps)).astype(jnp.float32),
         weights=jnp.ones(items.reward.shape[0]),
     )
 
@@ -183,6 +187,16 @@ def make_collect(config: TrainConfig, env: PursuitEvasion, params: EnvParams, al
     return venv, collect
 
 
+def when(ready: chex.Array, fn: Callable, carry: Any) -> tuple[Any, dict[str, chex.Array]]:
+    """fn(carry) -> (carry, metrics) where `ready`, else (carry, the same metrics as zeros)."""
+
+    def skip(carry):
+        shapes = jax.eval_shape(lambda c: fn(c)[1], carry)
+        return carry, jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), shapes)
+
+    return jax.lax.cond(ready, fn, skip, carry)
+
+
 def make_learn(
     config: TrainConfig, env: PursuitEvasion, params: EnvParams, algo: Algorithm, replay: Replay
 ):
@@ -219,12 +233,42 @@ def make_learn(
             carry, metrics = jax.lax.scan(one, carry, keys)
             return carry, jax.tree.map(jnp.mean, metrics)
 
-        def skip(carry):
-            shapes = jax.eval_shape(lambda c: updates(c)[1], carry)
-            return carry, jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), shapes)
-
-        (algo_state, buffer), metrics = jax.lax.cond(ready, updates, skip, (algo_state, buffer))
+        (algo_state, buffer), metrics = when(ready, updates, (algo_state, buffer))
         return algo_state, buffer, metrics
+
+    return learn
+
+
+def learner_trajectories(
+    env: PursuitEvasion, params: EnvParams, items: Item, reward_scale: float
+) -> TeamBatch:
+    """The learner's team transitions [T, E] in collected items (time-major Item [T, E]): red
+    in the first half of the envs, blue in the second (`sides`)."""
+    steps, half = items.terminated.shape[0], items.terminated.shape[1] // 2
+    observe = jax.vmap(env.observe, in_axes=(0, None))
+
+    def camp(team, envs):
+        part = jax.tree.map(lambda x: x[:, envs].reshape((-1,) + x.shape[2:]), items)
+        obs, next_obs = observe(part.state, params), observe(part.next_state, params)
+        view = team_view(env, params, part, obs, next_obs, team, reward_scale)
+        return jax.tree.map(lambda x: x.reshape((steps, half) + x.shape[1:]), view)
+
+    red, blue = camp(0, slice(0, half)), camp(1, slice(half, None))
+    return jax.tree.map(lambda a, b: jnp.concatenate([a, b], axis=1), red, blue)
+
+
+def make_learn_on_policy(config: TrainConfig, env: PursuitEvasion, params: EnvParams, algo):
+    """learn(algo_state, items, key, ready) -> (algo_state, metrics): one on-policy update
+    on the learner's trajectories in `items` (as collected) when `ready`, else nothing (zero
+    metrics)."""
+
+    def learn(algo_state, items, key, ready):
+        def update(algo_state):
+            batch = learner_trajectories(env, params, items, config.env.reward_scale)
+            algo_state, metrics, _ = algo.update(algo_state, batch, key)
+            return algo_state, metrics
+
+        return when(ready, update, algo_state)
 
     return learn
 
@@ -250,7 +294,10 @@ def make_train(config: TrainConfig) -> Trainer:
     algo = config.algo_config.build(env.obs_dim, env.n_agents * GLOBAL_DIM, n)
     replay = make_buffer(config)
     venv, collect = make_collect(config, env, train_params, algo)
-    learn = make_learn(config, env, params, algo, replay)
+    if algo.on_policy:
+        learn_on_policy = make_learn_on_policy(config, env, params, algo)
+    else:
+        learn = make_learn(config, env, params, algo, replay)
     total_steps = config.num_chunks * config.steps_per_chunk
     slots = max(config.select.candidates, 1)
 
@@ -267,7 +314,7 @@ def make_train(config: TrainConfig) -> Trainer:
         return TrainState(
             algo=algo_state,
             opponents=opponents.init(policy, config.selfplay.pool),
-            buffer=replay.init(jax.tree.map(jnp.asarray, example)),
+            buffer=() if algo.on_policy else replay.init(jax.tree.map(jnp.asarray, example)),
             env_state=env_state,
             obs=obs,
             key=key_run,
@@ -283,14 +330,19 @@ def make_train(config: TrainConfig) -> Trainer:
 
         # COLLECT
         obs, env_state, items, stats = collect(ts, key_roll, progress, warm)
-        flat = jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), items)
-        buffer = replay.add(ts.buffer, flat)
         env_steps = ts.env_steps + config.steps_per_iteration
 
-        # LEARN
-        ready = (~warm) & replay.can_sample(buffer) & (config.replay.updates_per_rollout > 0)
-        algo_state, buffer, metrics = learn(ts.algo, buffer, key_learn, progress, ready)
-        updates = ts.updates + jnp.where(ready, config.replay.updates_per_rollout, 0)
+        # LEARN: from the replay buffer, or on policy from what was just collected
+        if algo.on_policy:
+            buffer, ready = ts.buffer, ~warm
+            algo_state, metrics = learn_on_policy(ts.algo, items, key_learn, ready)
+            updates = ts.updates + ready.astype(jnp.int32)
+        else:
+            flat = jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), items)
+            buffer = replay.add(ts.buffer, flat)
+            ready = (~warm) & replay.can_sample(buffer) & (config.replay.updates_per_rollout > 0)
+            algo_state, buffer, metrics = learn(ts.algo, buffer, key_learn, progress, ready)
+            updates = ts.updates + jnp.where(ready, config.replay.updates_per_rollout, 0)
 
         # SELF-PLAY: replace a frozen opponent at a fixed interval
         pool = opponents.update(

@@ -55,7 +55,9 @@ def test_bad_values_name_the_field(changes, message):
 
 
 def test_every_algorithm_section_is_registered_and_builds():
-    assert sorted(ALGORITHMS) == ["maddpg", "mfac", "mfq", "qmix", "smfmarl", "sqddpg"]
+    assert sorted(ALGORITHMS) == [
+        "coma", "maddpg", "mappo", "mfac", "mfq", "qmix", "smfmarl", "sqddpg"
+    ]  # fmt: skip
     for name, cls in ALGORITHMS.items():
         assert isinstance(getattr(TrainConfig(), name), cls)
         algo = getattr(TINY, name).build(obs_dim=20, state_dim=28, team_size=2)

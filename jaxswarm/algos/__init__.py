@@ -5,7 +5,9 @@ The registry of names is `jaxswarm.config.ALGORITHMS` (the algorithm sections of
 """
 
 from jaxswarm.algos.base import Algorithm, AlgorithmConfig, TeamBatch
+from jaxswarm.algos.coma import COMAConfig, make_coma
 from jaxswarm.algos.maddpg import MADDPGConfig, make_maddpg
+from jaxswarm.algos.mappo import MAPPOConfig, make_mappo
 from jaxswarm.algos.mfac import MFACConfig, make_mfac
 from jaxswarm.algos.mfq import MFQConfig, make_mfq
 from jaxswarm.algos.qmix import QMIXConfig, make_qmix
@@ -15,14 +17,18 @@ from jaxswarm.algos.sqddpg import SQDDPGConfig, make_sqddpg
 __all__ = [
     "Algorithm",
     "AlgorithmConfig",
+    "COMAConfig",
     "MADDPGConfig",
+    "MAPPOConfig",
     "MFACConfig",
     "MFQConfig",
     "QMIXConfig",
     "SMFMARLConfig",
     "SQDDPGConfig",
     "TeamBatch",
+    "make_coma",
     "make_maddpg",
+    "make_mappo",
     "make_mfac",
     "make_mfq",
     "make_qmix",

@@ -1,9 +1,11 @@
-"""What the trainer needs from an algorithm: a config that builds it, a batch layout and five
-pure functions.
+"""What the trainer needs from an algorithm: a config that builds it, a batch layout, its
+data path and six pure functions.
 
-Every algorithm (SMFMARL and the baselines that plug in later) is an `Algorithm` built by its
-`AlgorithmConfig`: the trainer collects, stores and samples data the same way for all of them
-and never branches on which one it runs.
+Every algorithm is an `Algorithm` built by its `AlgorithmConfig`. It declares one of two data
+paths: off-policy (the default) learns from batches sampled from the run's one replay buffer;
+on-policy learns from the learner's own trajectories of each collection phase (the same
+vmapped collection, no buffer). The trainer collects the same way for all of them and never
+branches on which one it runs.
 """
 
 from __future__ import annotations
@@ -37,6 +39,10 @@ class AlgorithmConfig:
 class TeamBatch(NamedTuple):
     """Team transitions, each in its own camp's frame (B transitions of one camp of N agents).
 
+    Off-policy updates get a batch with one leading axis [B]; on-policy updates get the
+    learner's trajectories, time-major [T, E] (T collection steps of E envs), so that
+    returns can be computed along the time axis.
+
     Attributes:
         obs: f32[B, N, obs_dim] the camp's observations; next_obs likewise after the step.
         state: f32[B, S] flattened team-centric global state; next_state likewise.
@@ -46,6 +52,8 @@ class TeamBatch(NamedTuple):
         agent_reward: f32[B, N] each agent's reward (times the reward scale).
         terminated: f32[B] 1 where the episode ended by elimination (no bootstrap); truncation
             bootstraps.
+        done: f32[B] 1 where the episode ended, by elimination or by truncation (the next
+            transition of a trajectory belongs to a new episode).
         weights: f32[B] importance weights (all one without prioritised replay).
     """
 
@@ -59,6 +67,7 @@ class TeamBatch(NamedTuple):
     next_obs: chex.Array
     next_state: chex.Array
     next_alive: chex.Array
+    done: chex.Array
     weights: chex.Array
 
 
@@ -75,13 +84,18 @@ class Algorithm(NamedTuple):
     act(policy_params, obs f32[..., N, obs_dim], key, progress) -> actions f32[..., N, 2]: the
         exploring policy at `progress` (f32[], the fraction of the run's env steps done), the
         learner's and the frozen opponents' alike; the algorithm owns its exploration
-    update(algo_state, batch: TeamBatch, key) -> (algo_state, metrics dict, priorities f32[B])
+    update(algo_state, batch: TeamBatch, key) -> (algo_state, metrics dict, priorities): off
+        policy, a replay batch [B] and the new priorities f32[B] of its items; on policy, the
+        learner's trajectories [T, E] and priorities None
     policy(policy_params, obs f32[N, obs_dim], key) -> actions f32[N, 2]: the greedy policy,
         in the same form as the reference policies of `jaxswarm.policies`
     policy_params(algo_state) -> policy_params (what an opponent copy or a checkpoint keeps)
     random_act(key, shape) -> actions f32[*shape, 2]: the uniform random policy of the
         algorithm's action space (the warm-up's; continuous by default, the grid for discrete
         algorithms)
+    on_policy: the data path: False learns from the replay buffer, True from the learner's
+        trajectories of the collection phase just played (the algorithm's own epochs and
+        minibatches)
     """
 
     init: Callable[[chex.PRNGKey], Any]
@@ -90,3 +104,4 @@ class Algorithm(NamedTuple):
     policy: Callable[[Any, chex.Array, chex.PRNGKey], chex.Array]
     policy_params: Callable[[Any], Any]
     random_act: Callable[[chex.PRNGKey, tuple[int, ...]], chex.Array] = uniform_act
+    on_policy: bool = False

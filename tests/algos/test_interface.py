@@ -31,8 +31,13 @@ def test_algorithm_acts_updates_and_plays_in_the_trainers_shapes(name):
     for a in (explore, greedy, uniform):
         assert float(jnp.max(jnp.abs(a))) <= 1
     batch = make_batch(jax.random.key(3))
+    if algo.on_policy:  # trajectories [T, E]: two steps of B/2 envs
+        batch = jax.tree.map(lambda x: x.reshape((2, B // 2) + x.shape[1:]), batch)
     after, metrics, priorities = jax.jit(algo.update)(state, batch, jax.random.key(4))
     assert KEYS <= set(metrics) and all(np.isfinite(float(metrics[k])) for k in KEYS)
-    assert priorities.shape == (B,) and bool(jnp.all(priorities >= 0))
+    if algo.on_policy:
+        assert priorities is None
+    else:
+        assert priorities.shape == (B,) and bool(jnp.all(priorities >= 0))
     moved = jax.tree.leaves(algo.policy_params(after))
     assert any(not np.allclose(a, b) for a, b in zip(moved, jax.tree.leaves(params)))

@@ -12,14 +12,18 @@ import jax.numpy as jnp
 import pytest
 
 from jaxswarm.algos import (
+    COMAConfig,
     MADDPGConfig,
+    MAPPOConfig,
     MFACConfig,
     MFQConfig,
     QMIXConfig,
     SMFMARLConfig,
     SQDDPGConfig,
     TeamBatch,
+    make_coma,
     make_maddpg,
+    make_mappo,
     make_mfac,
     make_mfq,
     make_qmix,
@@ -45,11 +49,25 @@ ALGOS = {
     "qmix": lambda: make_qmix(QMIXConfig(hidden=(64,), lr=1e-3), OBS, STATE, N),
     # the bandit's rewards are O(1): a Boltzmann temperature of that order keeps exploring
     "mfq": lambda: make_mfq(MFQConfig(hidden=(64,), lr=1e-3, temperature=1.0), OBS, STATE, N),
+    # a policy gradient on the grid: the actor slower than the critic, and an entropy bonus
+    # that keeps it off "always (0, 0)" (0.67, the best blind action) until the critic
+    # tells the actions apart
+    "coma": lambda: make_coma(
+        COMAConfig(actor_hidden=(64,), critic_hidden=(64, 64), critic_lr=1e-3, entropy_coef=0.05),
+        OBS,
+        N * OBS,
+        N,
+    ),
+    "mappo": lambda: make_mappo(
+        MAPPOConfig(actor_hidden=(64,), critic_hidden=(64,)), OBS, STATE, N
+    ),
 }
-STATE_DIM = {"maddpg": N * OBS, "sqddpg": N * OBS}
+STATE_DIM = {"maddpg": N * OBS, "sqddpg": N * OBS, "coma": N * OBS}
 # The grid {-1, 0, 1}² is 1/12 per coordinate from a uniform target on average (1/6 in all):
 # the best a discrete policy can do.
-BAR = {"qmix": 0.25, "mfq": 0.25}
+# COMA's policy gradient converges slowest: its actor alone, given the true action values,
+# needs 6000 steps to reach 0.25; 0.4 is well under the blind policy's 0.67.
+BAR = {"qmix": 0.25, "mfq": 0.25, "coma": 0.4}
 
 
 def bandit_batch(algo, actor, key, state_dim=STATE) -> TeamBatch:
@@ -70,6 +88,7 @@ def bandit_batch(algo, actor, key, state_dim=STATE) -> TeamBatch:
         next_obs=obs,
         next_state=state,
         next_alive=alive,
+        done=jnp.ones(B),
         weights=jnp.ones(B),
     )
 
@@ -87,6 +106,8 @@ def test_update_learns_a_per_agent_bandit(name):
     def step(state, key):
         key_batch, key_update = jax.random.split(key)
         batch = bandit_batch(algo, algo.policy_params(state), key_batch, STATE_DIM.get(name, STATE))
+        if algo.on_policy:  # one step of B envs, sampled by the policy being updated
+            batch = jax.tree.map(lambda x: x[None], batch)
         return algo.update(state, batch, key_update)[0], None
 
     state = algo.init(jax.random.key(0))

@@ -34,6 +34,7 @@ def make_batch(key, terminated=0.0, reward=1.0):
         next_obs=jax.random.normal(keys[3], (B, N, OBS)),
         next_state=jax.random.normal(keys[4], (B, STATE)),
         next_alive=alive,
+        done=jnp.full(B, terminated),
         weights=jnp.ones(B),
     )
 

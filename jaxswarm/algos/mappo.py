@@ -1,0 +1,207 @@
+"""MAPPO (Yu et al. 2022): PPO with a centralised value function, on policy (SPEC §2.5).
+
+Each agent samples its continuous action from a squashed Gaussian policy
+π_θ(·|o_i) = tanh(N(μ_θ(o_i), diag σ²)), σ a learnt state-independent vector (one network
+shared by every agent of both camps); the greedy policy is tanh(μ_θ(o_i)). The value function
+V_φ(s, o_i) reads the team-centric global state and the agent's own observation (MAPPO's
+agent-specific global state) and values the team reward. Along the learner's trajectories,
+
+    A, R = GAE(team reward, V_φ(s_t, o_i), V_φ(s′_t, o′_i)),   λ = `gae_lambda`
+
+(`onpolicy.gae`; the advantages normalised over the phase's alive agents), and for
+`num_epochs` passes of `num_minibatches` minibatches one Adam step descends
+
+    −min(ρ A, clip(ρ, 1 − ε, 1 + ε) A) + c_v (V_φ − R)² − c_H H(π_θ),   ρ = π_θ(a|o) / π_old(a|o),
+
+π_old the policy that collected the phase, ε `clip_eps`, averaged over the alive agents. The
+entropy of a squashed Gaussian has no closed form; H is its Gaussian's (up to the squashing's
+Jacobian, which does not depend on σ).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import chex
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from jaxswarm import networks
+from jaxswarm.algos import common, onpolicy
+from jaxswarm.algos.base import Algorithm, AlgorithmConfig, TeamBatch, check_config
+from jaxswarm.algos.common import ACTION_DIM
+
+
+@dataclasses.dataclass(frozen=True)
+class MAPPOConfig(AlgorithmConfig):
+    """MAPPO's hyper-parameters.
+
+    Attributes:
+        gamma: discount.
+        gae_lambda: λ of GAE.
+        lr: Adam learning rate of the policy and the value function (one optimiser).
+        grad_clip: global-norm clip of each gradient.
+        actor_hidden: widths of the policy network's hidden layers.
+        critic_hidden: widths of the value network's hidden layers.
+        egocentric: the policy and the value's observation input read `networks.body_frame(o)`.
+        clip_eps: ε of the clipped objective.
+        value_coef: weight c_v of the value loss.
+        entropy_coef: weight c_H of the entropy bonus.
+        log_std_init: initial log σ of the policy's Gaussian.
+        num_epochs: passes over each collection phase's trajectories.
+        num_minibatches: minibatches per pass (of the phase's env steps).
+    """
+
+    gamma: float = 0.95
+    gae_lambda: float = 0.95
+    lr: float = 3e-4
+    grad_clip: float = 0.5
+    actor_hidden: tuple[int, ...] = (64, 64)
+    critic_hidden: tuple[int, ...] = (128, 128)
+    egocentric: bool = True
+    clip_eps: float = 0.2
+    value_coef: float = 0.5
+    entropy_coef: float = 0.0
+    log_std_init: float = -0.5
+    num_epochs: int = 4
+    num_minibatches: int = 4
+
+    def __post_init__(self):
+        check_config(
+            "mappo",
+            [
+                (0.0 <= self.gamma < 1.0, "gamma must be in [0, 1)"),
+                (0.0 <= self.gae_lambda <= 1.0, "gae_lambda must be in [0, 1]"),
+                (self.lr > 0, "lr must be > 0"),
+                (self.grad_clip > 0, "grad_clip must be > 0"),
+                (min(self.actor_hidden, default=0) >= 1, "actor_hidden must be positive widths"),
+                (min(self.critic_hidden, default=0) >= 1, "critic_hidden must be positive widths"),
+                (self.clip_eps > 0, "clip_eps must be > 0"),
+                (self.value_coef >= 0, "value_coef must be >= 0"),
+                (self.entropy_coef >= 0, "entropy_coef must be >= 0"),
+                (self.num_epochs >= 1, "num_epochs must be >= 1"),
+                (self.num_minibatches >= 1, "num_minibatches must be >= 1"),
+            ],
+        )
+
+    def build(self, obs_dim: int, state_dim: int, team_size: int) -> Algorithm:
+        return make_mappo(self, obs_dim, state_dim, team_size)
+
+
+@struct.dataclass
+class MAPPOState:
+    params: Any  # {"actor": network, "log_std": f32[2], "value": network}
+    opt: Any
+
+
+def clipped_objective(
+    log_prob: chex.Array, old_log_prob: chex.Array, advantage: chex.Array, eps: float
+) -> chex.Array:
+    """PPO's per-sample surrogate min(ρ A, clip(ρ, 1 − ε, 1 + ε) A), ρ = exp(log π − log π_old)."""
+    ratio = jnp.exp(log_prob - old_log_prob)
+    return jnp.minimum(ratio * advantage, jnp.clip(ratio, 1.0 - eps, 1.0 + eps) * advantage)
+
+
+def make_mappo(config: MAPPOConfig, obs_dim: int, state_dim: int, team_size: int) -> Algorithm:
+    """MAPPO for camps of `team_size` agents with observations f32[obs_dim] and flattened
+    team-centric global states f32[state_dim]."""
+    obs_width = networks.body_frame_dim(obs_dim) if config.egocentric else obs_dim
+    features = networks.body_frame if config.egocentric else (lambda o: o)
+
+    def make(key: chex.PRNGKey):
+        rngs = networks.Rngs(key)
+        actor = networks.Actor(
+            obs_dim, config.actor_hidden, ACTION_DIM, rngs=rngs, egocentric=config.egocentric
+        )
+        value = networks.MLP([state_dim + obs_width, *config.critic_hidden, 1], rngs=rngs)
+        return networks.split(actor), networks.split(value)
+
+    (actor_def, _), (value_def, _) = make(jax.random.key(0))
+    tx = common.adam(config.lr, config.grad_clip)
+
+    def pi(policy_params, obs):
+        mean = networks.merge(actor_def, policy_params["actor"])(obs)
+        return onpolicy.tanh_gaussian(mean, policy_params["log_std"])
+
+    def value(params, state, obs):
+        """V(s, o_i) f32[..., N]."""
+        states = jnp.broadcast_to(state[..., None, :], obs.shape[:-1] + state.shape[-1:])
+        inputs = jnp.concatenate([states, features(obs)], axis=-1)
+        return networks.merge(value_def, params)(inputs)[..., 0]
+
+    def init(key: chex.PRNGKey) -> MAPPOState:
+        (_, actor), (_, value_params) = make(key)
+        log_std = jnp.full(ACTION_DIM, config.log_std_init, jnp.float32)
+        params = {"actor": actor, "log_std": log_std, "value": value_params}
+        return MAPPOState(params, tx.init(params))
+
+    def policy_params(state: MAPPOState):
+        return {"actor": state.params["actor"], "log_std": state.params["log_std"]}
+
+    def policy(policy_params, obs: chex.Array, key: chex.PRNGKey) -> chex.Array:
+        del key
+        return jnp.tanh(networks.merge(actor_def, policy_params["actor"])(obs))
+
+    def act(policy_params, obs: chex.Array, key: chex.PRNGKey, progress: chex.Array):
+        del progress
+        return pi(policy_params, obs).sample(seed=key)
+
+    def step(state: MAPPOState, batch):
+        def loss(params):
+            dist = pi(params, batch["obs"])
+            log_prob = onpolicy.tanh_gaussian_log_prob(dist, batch["actions"])
+            surrogate = clipped_objective(
+                log_prob, batch["old_log_prob"], batch["advantage"], config.clip_eps
+            )
+            v = value(params["value"], batch["state"], batch["obs"])
+            entropy = dist.distribution.entropy()
+            alive = batch["alive"]
+            terms = (
+                -onpolicy.masked_mean(surrogate, alive),
+                onpolicy.masked_mean((v - batch["returns"]) ** 2, alive),
+                onpolicy.masked_mean(entropy, alive),
+            )
+            total = terms[0] + config.value_coef * terms[1] - config.entropy_coef * terms[2]
+            clipped = jnp.abs(jnp.exp(log_prob - batch["old_log_prob"]) - 1.0) > config.clip_eps
+            return total, terms + (onpolicy.masked_mean(clipped, alive), v)
+
+        (_, aux), grads = jax.value_and_grad(loss, has_aux=True)(state.params)
+        params, opt = common.apply(tx, grads, state.opt, state.params)
+        loss_a, loss_v, entropy, clip_fraction, v = aux
+        metrics = {
+            "actor_loss": loss_a,
+            "critic_loss": loss_v,
+            "entropy": entropy,
+            "clip_fraction": clip_fraction,
+            "q_mean": onpolicy.masked_mean(v, batch["alive"]),
+            "target_mean": onpolicy.masked_mean(batch["returns"], batch["alive"]),
+        }
+        return MAPPOState(params, opt), metrics
+
+    def update(state: MAPPOState, batch: TeamBatch, key: chex.PRNGKey):
+        v = value(state.params["value"], batch.state, batch.obs)
+        v_next = value(state.params["value"], batch.next_state, batch.next_obs)
+        advantage, returns = onpolicy.gae(
+            batch.reward, v, v_next, batch.terminated, batch.done, config.gamma, config.gae_lambda
+        )
+        mean = onpolicy.masked_mean(advantage, batch.alive)
+        std = jnp.sqrt(onpolicy.masked_mean((advantage - mean) ** 2, batch.alive))
+        old = onpolicy.tanh_gaussian_log_prob(pi(state.params, batch.obs), batch.actions)
+        data = {
+            "obs": batch.obs,
+            "state": batch.state,
+            "actions": batch.actions,
+            "alive": batch.alive,
+            "old_log_prob": old,
+            "advantage": (advantage - mean) / (std + 1e-8),
+            "returns": returns,
+        }
+        data = onpolicy.flatten(jax.lax.stop_gradient(data))
+        state, metrics = onpolicy.minibatch_epochs(
+            key, data, config.num_epochs, config.num_minibatches, step, state
+        )
+        return state, metrics, None
+
+    return Algorithm(init, act, update, policy, policy_params, on_policy=True)

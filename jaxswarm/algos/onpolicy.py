@@ -1,0 +1,105 @@
+"""What the on-policy algorithms share (COMA, MAPPO): returns along the learner's trajectories
+(GAE), shuffled minibatch epochs, and the stochastic policies they sample (distrax).
+
+An on-policy update gets the learner's trajectories of one collection phase, time-major
+TeamBatch [T, E, ...] (`jaxswarm.algos.base`): T steps of E envs, the policy that collected
+them being the one the update starts from.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import chex
+import distrax
+import jax
+import jax.numpy as jnp
+
+LOG_PROB_EDGE = 1e-6  # tanh-Gaussian actions are read inside (-1, 1) by this margin
+
+
+def _like(x: chex.Array, ref: chex.Array) -> chex.Array:
+    """x f32[T, E] with trailing unit axes to broadcast against ref f32[T, E, ...]."""
+    return x.reshape(x.shape + (1,) * (ref.ndim - x.ndim))
+
+
+def gae(
+    reward: chex.Array,
+    value: chex.Array,
+    next_value: chex.Array,
+    terminated: chex.Array,
+    done: chex.Array,
+    gamma: float,
+    lam: float,
+) -> tuple[chex.Array, chex.Array]:
+    """Generalised advantage estimation (Schulman et al. 2016) along axis 0 (time):
+
+        δ_t = r_t + γ (1 − terminated_t) V′_t − V_t,
+        A_t = δ_t + γ λ (1 − done_t) A_{t+1},   A_T = 0,
+
+    V′_t the value of step t's real next state, so that a truncated episode and the last step
+    of the trajectory bootstrap from it and an eliminated camp does not. reward, terminated,
+    done f32[T, E]; value, next_value f32[T, E, ...] (e.g. one per agent). Returns
+    (advantages, λ-returns A + V), both shaped like value.
+    """
+    reward, terminated, done = (_like(x, value) for x in (reward, terminated, done))
+    delta = reward + gamma * (1.0 - terminated) * next_value - value
+
+    def back(later, step):
+        delta_t, done_t = step
+        advantage = delta_t + gamma * lam * (1.0 - done_t) * later
+        return advantage, advantage
+
+    done = jnp.broadcast_to(done, delta.shape)
+    _, advantages = jax.lax.scan(back, jnp.zeros_like(delta[0]), (delta, done), reverse=True)
+    return advantages, advantages + value
+
+
+def flatten(batch: Any) -> Any:
+    """[T, E, ...] -> [T·E, ...] on every leaf: trajectories become a set of transitions."""
+    return jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), batch)
+
+
+def minibatch_epochs(
+    key: chex.PRNGKey,
+    data: Any,
+    num_epochs: int,
+    num_minibatches: int,
+    step: Callable[[Any, Any], tuple[Any, dict[str, chex.Array]]],
+    carry: Any,
+) -> tuple[Any, dict[str, chex.Array]]:
+    """`num_epochs` passes over the transitions `data` (a pytree, leading axis M), each
+    shuffled and cut into `num_minibatches` (the M mod num_minibatches left over sit out that
+    pass); `step(carry, minibatch) -> (carry, metrics)`. Returns (carry, metrics averaged
+    over every step)."""
+    m = jax.tree.leaves(data)[0].shape[0]
+    size = m // num_minibatches
+
+    def epoch(carry, key):
+        order = jax.random.permutation(key, m)[: size * num_minibatches]
+        cut = lambda x: x[order].reshape((num_minibatches, size) + x.shape[1:])
+        return jax.lax.scan(step, carry, jax.tree.map(cut, data))
+
+    carry, metrics = jax.lax.scan(epoch, carry, jax.random.split(key, num_epochs))
+    return carry, jax.tree.map(jnp.mean, metrics)
+
+
+def masked_mean(x: chex.Array, mask: chex.Array) -> chex.Array:
+    """Mean of x over the entries where mask (bool, x's shape) holds; 0 where none does."""
+    mask = mask.astype(x.dtype)
+    return jnp.sum(x * mask) / jnp.maximum(jnp.sum(mask), 1.0)
+
+
+def tanh_gaussian(mean: chex.Array, log_std: chex.Array) -> distrax.Distribution:
+    """The squashed Gaussian tanh(u), u ~ N(mean, exp(log_std)²) per action dimension, a
+    distribution over (-1, 1)^d (event shape [d])."""
+    base = distrax.MultivariateNormalDiag(mean, jnp.broadcast_to(jnp.exp(log_std), mean.shape))
+    return distrax.Transformed(base, distrax.Block(distrax.Tanh(), ndims=1))
+
+
+def tanh_gaussian_log_prob(dist: distrax.Distribution, actions: chex.Array) -> chex.Array:
+    """log π(a) of env actions f32[..., d] (clipped to [-1, 1] by the env) read just inside
+    the open interval, where the squashed density is finite."""
+    edge = 1.0 - LOG_PROB_EDGE
+    return dist.log_prob(jnp.clip(actions, -edge, edge))

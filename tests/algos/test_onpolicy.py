@@ -1,0 +1,71 @@
+"""The on-policy building blocks: GAE by hand, minibatch epochs that visit every transition
+once per pass, and the squashed Gaussian's density."""
+
+import distrax
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxswarm.algos import onpolicy
+
+
+def gae_by_hand(r, v, v_next, term, done, gamma, lam):
+    adv, later = np.zeros_like(v), 0.0
+    for t in reversed(range(len(r))):
+        delta = r[t] + gamma * (1 - term[t]) * v_next[t] - v[t]
+        later = delta + gamma * lam * (1 - done[t]) * later
+        adv[t] = later
+    return adv
+
+
+@pytest.mark.parametrize("lam", [0.0, 0.8, 1.0])
+def test_gae_matches_a_hand_computation_across_truncation_and_elimination(lam):
+    # step 1 ends an episode by truncation (bootstraps from its next state), step 3 by
+    # elimination (does not); the trajectory's last step bootstraps
+    r = np.array([1.0, 2.0, 0.5, -1.0, 0.3])
+    v = np.array([0.5, 0.6, 0.7, 0.2, 0.1])
+    v_next = np.array([0.6, 0.9, 0.2, 5.0, 0.4])
+    term = np.array([0.0, 0.0, 0.0, 1.0, 0.0])
+    done = np.array([0.0, 1.0, 0.0, 1.0, 0.0])
+    adv, ret = onpolicy.gae(
+        *(jnp.asarray(x)[:, None] for x in (r, v, v_next, term, done)), gamma=0.9, lam=lam
+    )
+    want = gae_by_hand(r, v, v_next, term, done, 0.9, lam)
+    np.testing.assert_allclose(np.asarray(adv[:, 0]), want, rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(ret[:, 0]), want + v, rtol=1e-6)
+
+
+def test_gae_broadcasts_team_rewards_over_agents():
+    r, term, done = jnp.ones((3, 2)), jnp.zeros((3, 2)), jnp.zeros((3, 2))
+    v = jax.random.normal(jax.random.key(0), (3, 2, 4))  # [T, E, N]
+    adv, _ = onpolicy.gae(r, v, v, term, done, 0.9, 0.5)
+    for i in range(4):
+        one, _ = onpolicy.gae(r, v[..., i], v[..., i], term, done, 0.9, 0.5)
+        np.testing.assert_allclose(np.asarray(adv[..., i]), np.asarray(one), rtol=1e-6)
+
+
+def test_minibatch_epochs_visit_every_transition_once_per_pass():
+    data = {"index": jnp.arange(12)}
+
+    def step(carry, batch):
+        return carry + jnp.bincount(batch["index"], length=12), {"size": batch["index"].size}
+
+    counts, metrics = onpolicy.minibatch_epochs(
+        jax.random.key(0), data, 3, 4, step, jnp.zeros(12, jnp.int32)
+    )
+    assert np.all(np.asarray(counts) == 3) and float(metrics["size"]) == 3
+
+
+def test_tanh_gaussian_density_is_the_change_of_variables_and_finite_at_the_edges():
+    mean, log_std = jnp.array([0.3, -1.0]), jnp.array([-0.5, 0.2])
+    dist = onpolicy.tanh_gaussian(mean, log_std)
+    a = jnp.array([0.5, -0.9])
+    u = jnp.arctanh(a)
+    normal = distrax.Normal(mean, jnp.exp(log_std))
+    want = jnp.sum(normal.log_prob(u) - jnp.log(1 - a**2))
+    np.testing.assert_allclose(float(onpolicy.tanh_gaussian_log_prob(dist, a)), float(want), 1e-5)
+    edge = onpolicy.tanh_gaussian_log_prob(dist, jnp.array([1.0, -1.0]))
+    assert np.isfinite(float(edge))
+    samples = dist.sample(seed=jax.random.key(1), sample_shape=(1000,))
+    assert float(jnp.max(jnp.abs(samples))) <= 1.0

@@ -1,0 +1,80 @@
+"""The trainer's on-policy data path on a tiny config: MAPPO learns from the learner's own
+trajectories of each collection phase (no replay buffer), and the run's state checkpoints."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxswarm.checkpoint import Checkpointer
+from jaxswarm.env import PursuitEvasion
+from jaxswarm.train import Item, learner_trajectories, make_train
+from tests.helpers import tiny_config
+
+CONFIG = tiny_config(
+    algo="mappo",
+    **{"mappo.actor_hidden": (8,), "mappo.critic_hidden": (8,), "mappo.num_minibatches": 2},
+    **{"env.max_steps": 3},
+)
+policy_kernel = lambda state: np.asarray(
+    state.algo.params["actor"]["mlp"]["layers"][0]["kernel"].value
+)
+
+
+@pytest.fixture(scope="module")
+def run():
+    """Two chunks through one compiled chunk."""
+    trainer = make_train(CONFIG)
+    chunk = jax.jit(trainer.chunk)
+    states, metrics = [trainer.init(jax.random.key(0))], []
+    for _ in range(2):
+        state, m = chunk(states[-1])
+        states.append(state)
+        metrics.append(jax.device_get(m))
+    return trainer, states, metrics
+
+
+def test_on_policy_runs_learn_every_iteration_after_the_warm_up_without_a_buffer(run):
+    trainer, states, metrics = run
+    assert trainer.algo.on_policy and jax.tree.leaves(states[0].buffer) == []
+    iters = CONFIG.iterations_per_chunk  # warm-up: 32 env steps = 2 iterations of 16
+    assert [int(m["updates"]) for m in metrics] == [iters - 2, 2 * iters - 2]
+    assert int(metrics[1]["env_steps"]) == 2 * CONFIG.steps_per_chunk
+    for key in ("critic_loss", "actor_loss", "entropy", "clip_fraction"):
+        assert all(np.isfinite(float(m[key])) for m in metrics), key
+    assert float(metrics[1]["critic_loss"]) > 0
+    assert not np.allclose(policy_kernel(states[0]), policy_kernel(states[2]))
+
+
+def test_the_state_of_an_on_policy_run_checkpoints_and_restores(run, tmp_path):
+    trainer, states, _ = run
+    ckpt = Checkpointer(str(tmp_path))
+    ckpt.save(2, states[2], trainer.policy(states[2]))
+    ckpt.wait()
+    _, restored = ckpt.restore(states[0])
+    ckpt.close()
+    for a, b in zip(jax.tree.leaves(restored.algo), jax.tree.leaves(states[2].algo)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+def test_learner_trajectories_read_red_in_the_first_half_and_blue_in_the_second():
+    env = PursuitEvasion(2, 2, 2, 1)
+    params = env.default_params.replace(max_steps=3)
+    steps, envs = 2, 4
+    state = jax.vmap(jax.vmap(env.reset, in_axes=(0, None)), in_axes=(0, None))(
+        jax.random.split(jax.random.key(0), (steps, envs)), params
+    )[1]
+    t = jnp.array([[1, 2, 1, 2], [2, 3, 2, 3]])  # the next states' step counters
+    next_state = state.replace(t=t)
+    reward = jnp.arange(steps * envs * 4, dtype=jnp.float32).reshape(steps, envs, 4)
+    terminated = jnp.array([[False, False, True, False], [False, False, False, False]])
+    actions = jnp.zeros((steps, envs, 4, 2))
+    items = Item(state, actions, reward, terminated, next_state)
+    batch = jax.jit(lambda items: learner_trajectories(env, params, items, 0.5))(items)
+    assert batch.obs.shape == (steps, envs, 2, env.obs_dim)
+    red, blue = reward[..., :2].sum(-1), reward[..., 2:].sum(-1)
+    want = jnp.concatenate([red[:, :2], blue[:, 2:]], axis=1)
+    np.testing.assert_allclose(np.asarray(batch.reward), 0.5 * np.asarray(want))
+    # done: eliminated (env 2, step 0) or truncated (the next state's t reaches max_steps 3)
+    np.testing.assert_array_equal(np.asarray(batch.done), [[0, 0, 1, 0], [0, 1, 0, 1]])
+    np.testing.assert_array_equal(np.asarray(batch.terminated), np.asarray(terminated, float))
