@@ -33,7 +33,7 @@ from jaxswarm.algos import (
 
 pytestmark = pytest.mark.slow
 
-N, OBS, STATE, B = 4, 6, 10, 64
+N, OBS, STATE = 4, 6, 10
 FAST = dict(actor_hidden=(64,), critic_hidden=(64,), actor_lr=1e-3, critic_lr=1e-3)
 ALGOS = {
     "smfmarl": lambda: make_smfmarl(SMFMARLConfig(**FAST), OBS, STATE, N),
@@ -65,12 +65,15 @@ ALGOS = {
 STATE_DIM = {"maddpg": N * OBS, "sqddpg": N * OBS, "coma": N * OBS}
 # The grid {-1, 0, 1}² is 1/12 per coordinate from a uniform target on average (1/6 in all):
 # the best a discrete policy can do.
+# transitions per update: 32, and 64 where the gradient needs less noise (the team view's one
+# critic for the camp, COMA's policy gradient)
+BATCH = {"smfmarl-team": 64, "coma": 64}
 # COMA's policy gradient converges slowest: its actor alone, given the true action values,
 # needs 6000 steps to reach 0.25; 0.4 is well under the blind policy's 0.67.
 BAR = {"qmix": 0.25, "mfq": 0.25, "coma": 0.4}
 
 
-def bandit_batch(algo, actor, key, state_dim=STATE) -> TeamBatch:
+def bandit_batch(algo, actor, key, state_dim=STATE, B=32) -> TeamBatch:
     k_obs, k_act = jax.random.split(key)
     obs = jax.random.uniform(k_obs, (B, N, OBS), minval=-1, maxval=1)
     actions = algo.act(actor, obs, k_act, 0.3)  # exploring, 30% into a run
@@ -105,7 +108,8 @@ def test_update_learns_a_per_agent_bandit(name):
 
     def step(state, key):
         key_batch, key_update = jax.random.split(key)
-        batch = bandit_batch(algo, algo.policy_params(state), key_batch, STATE_DIM.get(name, STATE))
+        params, state_dim = algo.policy_params(state), STATE_DIM.get(name, STATE)
+        batch = bandit_batch(algo, params, key_batch, state_dim, BATCH.get(name, 32))
         if algo.on_policy:  # one step of B envs, sampled by the policy being updated
             batch = jax.tree.map(lambda x: x[None], batch)
         return algo.update(state, batch, key_update)[0], None
