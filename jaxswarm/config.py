@@ -295,8 +295,9 @@ class TrainConfig:
 
     @property
     def num_updates(self) -> int:
-        """Updates in the whole run: every iteration after the warm-up makes
-        replay.updates_per_rollout."""
+        """Updates in the whole run of an off-policy algorithm: every iteration after the
+        warm-up makes replay.updates_per_rollout (an on-policy one makes one update call per
+        iteration)."""
         warm = math.ceil(self.collect.warmup_env_steps / self.steps_per_iteration)
         return max(self.num_iterations - warm, 0) * self.replay.updates_per_rollout
 

@@ -308,10 +308,11 @@ def _header(config: TrainConfig, state, start: int) -> str:
     from jaxswarm.replay import buffer_bytes
 
     mib = buffer_bytes(state.buffer) / 2**20
+    replay = f"replay {mib:.0f} MiB" if mib else "on policy, no replay"
     return (
         f"jaxswarm train: {config.algo}, {config.num_seeds} seed(s), {config.num_chunks} chunks "
-        f"of {config.steps_per_chunk} env steps x {config.collect.num_envs} envs; replay "
-        f"{mib:.0f} MiB; out {config.out}" + (f"; resuming after chunk {start}" if start else "")
+        f"of {config.steps_per_chunk} env steps x {config.collect.num_envs} envs; {replay}; "
+        f"out {config.out}" + (f"; resuming after chunk {start}" if start else "")
     )
 
 

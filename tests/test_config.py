@@ -46,6 +46,9 @@ def test_override_by_dotted_name():
         ({"select.score": "max"}, "select: score must be one of"),
         ({"replay.buffer_size": 16}, "replay.buffer_size must hold"),
         ({"smfmarl.gamma": 1.0}, "smfmarl: gamma"),
+        ({"algo": "mappo", "mappo.num_minibatches": 17}, "mappo.num_minibatches must be <="),
+        ({"coma.epsilon": 1.0}, "coma: epsilon must be in"),
+        ({"mappo.clip_eps": 0.0}, "mappo: clip_eps must be > 0"),
         ({"learning_rate": 1.0}, "unknown config field"),
     ],
 )

@@ -10,7 +10,8 @@ import numpy as np
 
 from jaxswarm.algos import COMAConfig, discrete, make_coma
 from jaxswarm.algos.coma import counterfactual_advantage, critic_inputs
-from tests.algos.test_smfmarl import OBS, STATE, B, N, make_batch
+from tests.algos.test_onpolicy import as_trajectories, assert_critic_fits_terminal_trajectories
+from tests.algos.test_smfmarl import OBS, STATE, N, make_batch
 
 SMALL = COMAConfig(actor_hidden=(8,), critic_hidden=(16,), egocentric=False, epsilon=0.0)
 
@@ -48,13 +49,6 @@ def test_updates_fit_the_critic_to_terminal_rewards_and_the_greedy_policy_is_on_
     state = algo.init(jax.random.key(0))
     batch = make_batch(jax.random.key(1), terminated=1.0, reward=3.0)
     batch = batch._replace(actions=discrete.to_action(discrete.to_index(batch.actions)))
-    batch = jax.tree.map(lambda x: x.reshape((2, B // 2) + x.shape[1:]), batch)
-    update = jax.jit(algo.update)
-    losses = []
-    for step in range(150):
-        state, metrics, _ = update(state, batch, jax.random.key(step))
-        losses.append(float(metrics["critic_loss"]))
-    assert losses[-1] < 0.1 * losses[0]
-    np.testing.assert_allclose(float(metrics["target_mean"]), 3.0, rtol=1e-6)  # G = r at the end
-    greedy = algo.policy(algo.policy_params(state), batch.obs[0, 0], None)
+    state = assert_critic_fits_terminal_trajectories(algo, state, as_trajectories(batch), 150)
+    greedy = algo.policy(algo.policy_params(state), batch.obs[0], None)
     assert set(map(tuple, np.asarray(greedy).tolist())) <= set(map(tuple, discrete.GRID.tolist()))

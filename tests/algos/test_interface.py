@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from jaxswarm.config import ALGORITHMS, TrainConfig
+from tests.algos.test_onpolicy import as_trajectories
 from tests.algos.test_smfmarl import OBS, STATE, B, N, make_batch
 
 SMALL = {"actor_hidden": (8,), "critic_hidden": (8,), "hidden": (8,)}
@@ -32,7 +33,7 @@ def test_algorithm_acts_updates_and_plays_in_the_trainers_shapes(name):
         assert float(jnp.max(jnp.abs(a))) <= 1
     batch = make_batch(jax.random.key(3))
     if algo.on_policy:  # trajectories [T, E]: two steps of B/2 envs
-        batch = jax.tree.map(lambda x: x.reshape((2, B // 2) + x.shape[1:]), batch)
+        batch = as_trajectories(batch)
     after, metrics, priorities = jax.jit(algo.update)(state, batch, jax.random.key(4))
     assert KEYS <= set(metrics) and all(np.isfinite(float(metrics[k])) for k in KEYS)
     if algo.on_policy:

@@ -11,15 +11,10 @@ import pytest
 from jaxswarm import networks
 from jaxswarm.algos import MAPPOConfig, make_mappo
 from jaxswarm.algos.mappo import clipped_objective
-from tests.algos.test_smfmarl import OBS, STATE, B, N, make_batch
+from tests.algos.test_onpolicy import as_trajectories, assert_critic_fits_terminal_trajectories
+from tests.algos.test_smfmarl import OBS, STATE, N, make_batch
 
 SMALL = MAPPOConfig(actor_hidden=(8,), critic_hidden=(16,), egocentric=False)
-
-
-def trajectories(key, **kwargs):
-    """make_batch's transitions as trajectories [2, B/2]."""
-    batch = make_batch(key, **kwargs)
-    return jax.tree.map(lambda x: x.reshape((2, B // 2) + x.shape[1:]), batch)
 
 
 def test_clipped_objective_by_hand():
@@ -42,7 +37,7 @@ def test_the_first_step_starts_on_policy(built):
     (every ratio 1, nothing clipped) and normalised advantages (the surrogate's mean 0)."""
     algo, state = built
     one = make_mappo(dataclasses.replace(SMALL, num_epochs=1, num_minibatches=1), OBS, STATE, N)
-    batch = trajectories(jax.random.key(1))
+    batch = as_trajectories(make_batch(jax.random.key(1)))
     actions = one.act(one.policy_params(state), batch.obs, jax.random.key(2), 0.0)
     _, metrics, _ = jax.jit(one.update)(state, batch._replace(actions=actions), jax.random.key(3))
     assert float(metrics["clip_fraction"]) == 0.0
@@ -52,14 +47,8 @@ def test_the_first_step_starts_on_policy(built):
 def test_the_value_fits_terminal_rewards(built):
     algo, state = built
     algo = make_mappo(dataclasses.replace(SMALL, lr=3e-3), OBS, STATE, N)
-    batch = trajectories(jax.random.key(4), terminated=1.0, reward=3.0)
-    update = jax.jit(algo.update)
-    losses = []
-    for step in range(60):
-        state, metrics, _ = update(state, batch, jax.random.key(step))
-        losses.append(float(metrics["critic_loss"]))
-    assert losses[-1] < 0.1 * losses[0]
-    np.testing.assert_allclose(float(metrics["target_mean"]), 3.0, rtol=1e-6)
+    batch = as_trajectories(make_batch(jax.random.key(4), terminated=1.0, reward=3.0))
+    assert_critic_fits_terminal_trajectories(algo, state, batch, 60)
 
 
 def test_greedy_is_tanh_of_the_mean_and_act_samples_around_it(built):
