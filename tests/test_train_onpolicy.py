@@ -1,13 +1,19 @@
 """The trainer's on-policy data path on a tiny config: MAPPO learns from the learner's own
-trajectories of each collection phase (no replay buffer), and the run's state checkpoints."""
+trajectories of each collection phase (no replay buffer), its state checkpoints, and its
+policy plays a discrete one."""
+
+import json
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxswarm.checkpoint import Checkpointer
-from jaxswarm.env import PursuitEvasion
+from jaxswarm.algos import discrete
+from jaxswarm.checkpoint import Checkpointer, load_policy
+from jaxswarm.config import config_to_dict
+from jaxswarm.env import GLOBAL_DIM, PursuitEvasion
+from jaxswarm.rollout import play_episode
 from jaxswarm.train import Item, learner_trajectories, make_train
 from tests.helpers import tiny_config
 
@@ -46,15 +52,31 @@ def test_on_policy_runs_learn_every_iteration_after_the_warm_up_without_a_buffer
     assert not np.allclose(policy_kernel(states[0]), policy_kernel(states[2]))
 
 
-def test_the_state_of_an_on_policy_run_checkpoints_and_restores(run, tmp_path):
+def test_an_on_policy_run_checkpoints_and_its_policy_plays_a_discrete_one(run, tmp_path):
+    """The state restores exactly; `load_policy` reads the continuous MAPPO policy back, and
+    it plays a discrete (QMIX, grid) policy through the same rollout."""
     trainer, states, _ = run
+    (tmp_path / "config.json").write_text(json.dumps(config_to_dict(CONFIG)))
     ckpt = Checkpointer(str(tmp_path))
-    ckpt.save(2, states[2], trainer.policy(states[2]))
+    policy = jax.tree.map(lambda x: x[None], trainer.policy(states[2]))  # one seed
+    ckpt.save(2, states[2], policy)
     ckpt.wait()
     _, restored = ckpt.restore(states[0])
     ckpt.close()
     for a, b in zip(jax.tree.leaves(restored.algo), jax.tree.leaves(states[2].algo)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    mappo = load_policy(str(tmp_path))
+    for a, b in zip(jax.tree.leaves(mappo[1]), jax.tree.leaves(trainer.policy(states[2]))):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    qmix = tiny_config(algo="qmix").qmix.build(trainer.env.obs_dim, 4 * GLOBAL_DIM, 2)
+    grid = (qmix.policy, qmix.policy_params(qmix.init(jax.random.key(1))))
+    play = jax.jit(lambda key: play_episode(trainer.env, trainer.params, mappo, grid, key))
+    episode = play(jax.random.key(2))
+    assert int(episode.length) >= 1 and int(episode.winner) in (-2, -1, 0, 1)
+    obs = trainer.env.observe(jax.tree.map(lambda x: x[0], episode.states), trainer.params)
+    a_grid = np.asarray(grid[0](grid[1], obs[2:], None))
+    np.testing.assert_array_equal(discrete.to_action(discrete.to_index(a_grid)), a_grid)
+    assert np.all(np.abs(np.asarray(mappo[0](mappo[1], obs[:2], None))) < 1)
 
 
 def test_learner_trajectories_read_red_in_the_first_half_and_blue_in_the_second():
