@@ -11,11 +11,19 @@ agent-specific global state) and values the team reward. Along the learner's tra
 (`onpolicy.gae`; the advantages normalised over the phase's alive agents), and for
 `num_epochs` passes of `num_minibatches` minibatches one Adam step descends
 
-    −min(ρ A, clip(ρ, 1 − ε, 1 + ε) A) + c_v (V_φ − R)² − c_H H(π_θ),   ρ = π_θ(a|o) / π_old(a|o),
+    −min(ρ A, clip(ρ, 1 − ε, 1 + ε) A) + c_v (V_φ − R)² − c_H H(π_θ) + c_μ μ_θ²,
+    ρ = π_θ(a|o) / π_old(a|o),
 
-π_old the policy that collected the phase, ε `clip_eps`, averaged over the alive agents. The
+π_old the policy that collected the phase, ε `clip_eps`, c_μ `action_l2` on the Gaussian's
+pre-tanh mean, averaged over the alive agents. The
 entropy of a squashed Gaussian has no closed form; H is its Gaussian's (up to the squashing's
 Jacobian, which does not depend on σ).
+
+Two bounds keep the ratio finite. log σ is clipped to `LOG_STD_RANGE`, and log ρ to ±`MAX_LOG_RATIO`
+(its gradient is zero beyond, where the clipped objective gives none anyway). Without them a
+run of the defaults diverged after 1.6M env steps of 15v15: σ shrank and the policy's means
+saturated the tanh, where the env's actions, rounded to ±1 in float32, are read at the edge of
+(−1, 1), far from the sample they came from; ρ overflowed.
 """
 
 from __future__ import annotations
@@ -32,6 +40,9 @@ from jaxswarm import networks
 from jaxswarm.algos import common, onpolicy
 from jaxswarm.algos.base import Algorithm, AlgorithmConfig, TeamBatch, check_config
 from jaxswarm.algos.common import ACTION_DIM
+
+LOG_STD_RANGE = (-5.0, 1.0)  # bounds of the policy's log σ
+MAX_LOG_RATIO = 20.0  # |log ρ| beyond which the clipped objective is flat
 
 
 @dataclasses.dataclass(frozen=True)
@@ -50,6 +61,8 @@ class MAPPOConfig(AlgorithmConfig):
         value_coef: weight c_v of the value loss.
         entropy_coef: weight c_H of the entropy bonus.
         log_std_init: initial log σ of the policy's Gaussian.
+        action_l2: weight of the L2 penalty on the Gaussian's mean (pre-tanh), as the
+            deterministic actors' `action_l2`: it keeps the means off the tanh's flat ends.
         num_epochs: passes over each collection phase's trajectories.
         num_minibatches: minibatches per pass (of the phase's env steps).
     """
@@ -65,6 +78,7 @@ class MAPPOConfig(AlgorithmConfig):
     value_coef: float = 0.5
     entropy_coef: float = 0.0
     log_std_init: float = -0.5
+    action_l2: float = 1e-3
     num_epochs: int = 4
     num_minibatches: int = 4
 
@@ -81,6 +95,7 @@ class MAPPOConfig(AlgorithmConfig):
                 (self.clip_eps > 0, "clip_eps must be > 0"),
                 (self.value_coef >= 0, "value_coef must be >= 0"),
                 (self.entropy_coef >= 0, "entropy_coef must be >= 0"),
+                (self.action_l2 >= 0, "action_l2 must be >= 0"),
                 (self.num_epochs >= 1, "num_epochs must be >= 1"),
                 (self.num_minibatches >= 1, "num_minibatches must be >= 1"),
             ],
@@ -99,8 +114,9 @@ class MAPPOState:
 def clipped_objective(
     log_prob: chex.Array, old_log_prob: chex.Array, advantage: chex.Array, eps: float
 ) -> chex.Array:
-    """PPO's per-sample surrogate min(ρ A, clip(ρ, 1 − ε, 1 + ε) A), ρ = exp(log π − log π_old)."""
-    ratio = jnp.exp(log_prob - old_log_prob)
+    """PPO's per-sample surrogate min(ρ A, clip(ρ, 1 − ε, 1 + ε) A), ρ = exp(log π − log π_old)
+    with log ρ clipped to ±MAX_LOG_RATIO."""
+    ratio = jnp.exp(jnp.clip(log_prob - old_log_prob, -MAX_LOG_RATIO, MAX_LOG_RATIO))
     return jnp.minimum(ratio * advantage, jnp.clip(ratio, 1.0 - eps, 1.0 + eps) * advantage)
 
 
@@ -122,8 +138,10 @@ def make_mappo(config: MAPPOConfig, obs_dim: int, state_dim: int, team_size: int
     tx = common.adam(config.lr, config.grad_clip)
 
     def pi(policy_params, obs):
-        mean = networks.merge(actor_def, policy_params["actor"])(obs)
-        return onpolicy.tanh_gaussian(mean, policy_params["log_std"])
+        return squashed(policy_params, networks.merge(actor_def, policy_params["actor"])(obs))
+
+    def squashed(policy_params, mean):
+        return onpolicy.tanh_gaussian(mean, jnp.clip(policy_params["log_std"], *LOG_STD_RANGE))
 
     def value(params, state, obs):
         """V(s, o_i) f32[..., N]."""
@@ -150,7 +168,8 @@ def make_mappo(config: MAPPOConfig, obs_dim: int, state_dim: int, team_size: int
 
     def step(state: MAPPOState, batch):
         def loss(params):
-            dist = pi(params, batch["obs"])
+            mean = networks.merge(actor_def, params["actor"])(batch["obs"])
+            dist = squashed(params, mean)
             log_prob = onpolicy.tanh_gaussian_log_prob(dist, batch["actions"])
             surrogate = clipped_objective(
                 log_prob, batch["old_log_prob"], batch["advantage"], config.clip_eps
@@ -164,6 +183,7 @@ def make_mappo(config: MAPPOConfig, obs_dim: int, state_dim: int, team_size: int
                 onpolicy.masked_mean(entropy, alive),
             )
             total = terms[0] + config.value_coef * terms[1] - config.entropy_coef * terms[2]
+            total = total + config.action_l2 * jnp.mean(mean**2)
             clipped = jnp.abs(jnp.exp(log_prob - batch["old_log_prob"]) - 1.0) > config.clip_eps
             return total, terms + (onpolicy.masked_mean(clipped, alive), v)
 

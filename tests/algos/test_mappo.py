@@ -10,7 +10,7 @@ import pytest
 
 from jaxswarm import networks
 from jaxswarm.algos import MAPPOConfig, make_mappo
-from jaxswarm.algos.mappo import clipped_objective
+from jaxswarm.algos.mappo import MAX_LOG_RATIO, clipped_objective
 from tests.algos.test_onpolicy import as_trajectories, assert_critic_fits_terminal_trajectories
 from tests.algos.test_smfmarl import OBS, STATE, N, make_batch
 
@@ -24,6 +24,11 @@ def test_clipped_objective_by_hand():
     want = [0.5, 0.9, 2.0, 1.1, 1.2, -0.8, -1.5]
     got = clipped_objective(jnp.log(ratio), jnp.zeros(7), jnp.asarray(adv), 0.2)
     np.testing.assert_allclose(np.asarray(got), want, rtol=1e-6)
+    # a ratio that would overflow stays finite, and so does its gradient
+    far = lambda lp: clipped_objective(lp, jnp.zeros(2), jnp.array([1.0, -1.0]), 0.2).sum()
+    value, grad = jax.value_and_grad(far)(jnp.array([1e3, 1e3]))
+    assert np.isfinite(float(value)) and np.all(np.isfinite(np.asarray(grad)))
+    np.testing.assert_allclose(float(value), 1.2 - np.exp(MAX_LOG_RATIO), rtol=1e-5)
 
 
 @pytest.fixture(scope="module")
