@@ -37,62 +37,37 @@ from flax import struct
 
 from jaxswarm import networks
 from jaxswarm.algos import common, discrete, onpolicy
-from jaxswarm.algos.base import Algorithm, AlgorithmConfig, TeamBatch, check_config
+from jaxswarm.algos.base import Algorithm, TeamBatch, check_config
 from jaxswarm.algos.discrete import NUM_ACTIONS
 
 
 @dataclasses.dataclass(frozen=True)
-class COMAConfig(AlgorithmConfig):
-    """COMA's hyper-parameters.
+class COMAConfig(onpolicy.OnPolicyConfig):
+    """COMA: the on-policy hyper-parameters (`gae_lambda` the λ of the critic's TD(λ)
+    returns), then its own.
 
     Attributes:
-        gamma: discount.
-        gae_lambda: λ of the critic's TD(λ) returns.
         tau: Polyak rate of the target critic (per minibatch step).
         actor_lr: Adam learning rate of the policy.
         critic_lr: Adam learning rate of the critic.
-        grad_clip: global-norm clip of each gradient.
-        actor_hidden: widths of the policy network's hidden layers.
-        critic_hidden: widths of the critic's hidden layers.
-        egocentric: the policy and the critic's observation input read `networks.body_frame(o)`.
-        entropy_coef: weight of the policy's entropy in the actor's objective.
         epsilon: the floor mixed into the policy, π = (1 − ε) softmax(logits) + ε/9, in the
             actions it samples and in the gradient (COMA's exploration, kept on policy).
-        num_epochs: passes over each collection phase's trajectories.
-        num_minibatches: minibatches per pass (of the phase's env steps).
     """
 
-    gamma: float = 0.95
     gae_lambda: float = 0.8
+    entropy_coef: float = 0.01
     tau: float = 0.01
     actor_lr: float = 1e-4
     critic_lr: float = 5e-4
-    grad_clip: float = 10.0
-    actor_hidden: tuple[int, ...] = (64, 64)
-    critic_hidden: tuple[int, ...] = (128, 128)
-    egocentric: bool = True
-    entropy_coef: float = 0.01
     epsilon: float = 0.05
-    num_epochs: int = 1
-    num_minibatches: int = 4
 
     def __post_init__(self):
-        check_config(
-            "coma",
-            [
-                (0.0 <= self.gamma < 1.0, "gamma must be in [0, 1)"),
-                (0.0 <= self.gae_lambda <= 1.0, "gae_lambda must be in [0, 1]"),
-                (0.0 < self.tau <= 1.0, "tau must be in (0, 1]"),
-                (self.actor_lr > 0 and self.critic_lr > 0, "learning rates must be > 0"),
-                (self.grad_clip > 0, "grad_clip must be > 0"),
-                (min(self.actor_hidden, default=0) >= 1, "actor_hidden must be positive widths"),
-                (min(self.critic_hidden, default=0) >= 1, "critic_hidden must be positive widths"),
-                (self.entropy_coef >= 0, "entropy_coef must be >= 0"),
-                (0.0 <= self.epsilon < 1.0, "epsilon must be in [0, 1)"),
-                (self.num_epochs >= 1, "num_epochs must be >= 1"),
-                (self.num_minibatches >= 1, "num_minibatches must be >= 1"),
-            ],
-        )
+        checks = [
+            (0.0 < self.tau <= 1.0, "tau must be in (0, 1]"),
+            (self.actor_lr > 0 and self.critic_lr > 0, "learning rates must be > 0"),
+            (0.0 <= self.epsilon < 1.0, "epsilon must be in [0, 1)"),
+        ]
+        check_config("coma", checks + self.shared_checks())
 
     def build(self, obs_dim: int, state_dim: int, team_size: int) -> Algorithm:
         return make_coma(self, obs_dim, state_dim, team_size)

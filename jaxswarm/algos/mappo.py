@@ -38,7 +38,7 @@ from flax import struct
 
 from jaxswarm import networks
 from jaxswarm.algos import common, onpolicy
-from jaxswarm.algos.base import Algorithm, AlgorithmConfig, TeamBatch, check_config
+from jaxswarm.algos.base import Algorithm, TeamBatch, check_config
 from jaxswarm.algos.common import ACTION_DIM
 
 LOG_STD_RANGE = (-5.0, 1.0)  # bounds of the policy's log σ
@@ -46,60 +46,35 @@ MAX_LOG_RATIO = 20.0  # |log ρ| beyond which the clipped objective is flat
 
 
 @dataclasses.dataclass(frozen=True)
-class MAPPOConfig(AlgorithmConfig):
-    """MAPPO's hyper-parameters.
+class MAPPOConfig(onpolicy.OnPolicyConfig):
+    """MAPPO: the on-policy hyper-parameters (`critic_hidden` the value network's), then its
+    own.
 
     Attributes:
-        gamma: discount.
-        gae_lambda: λ of GAE.
         lr: Adam learning rate of the policy and the value function (one optimiser).
-        grad_clip: global-norm clip of each gradient.
-        actor_hidden: widths of the policy network's hidden layers.
-        critic_hidden: widths of the value network's hidden layers.
-        egocentric: the policy and the value's observation input read `networks.body_frame(o)`.
         clip_eps: ε of the clipped objective.
         value_coef: weight c_v of the value loss.
-        entropy_coef: weight c_H of the entropy bonus.
         log_std_init: initial log σ of the policy's Gaussian.
         action_l2: weight of the L2 penalty on the Gaussian's mean (pre-tanh), as the
             deterministic actors' `action_l2`: it keeps the means off the tanh's flat ends.
-        num_epochs: passes over each collection phase's trajectories.
-        num_minibatches: minibatches per pass (of the phase's env steps).
     """
 
-    gamma: float = 0.95
-    gae_lambda: float = 0.95
-    lr: float = 3e-4
     grad_clip: float = 0.5
-    actor_hidden: tuple[int, ...] = (64, 64)
-    critic_hidden: tuple[int, ...] = (128, 128)
-    egocentric: bool = True
+    num_epochs: int = 4
+    lr: float = 3e-4
     clip_eps: float = 0.2
     value_coef: float = 0.5
-    entropy_coef: float = 0.0
     log_std_init: float = -0.5
     action_l2: float = 1e-3
-    num_epochs: int = 4
-    num_minibatches: int = 4
 
     def __post_init__(self):
-        check_config(
-            "mappo",
-            [
-                (0.0 <= self.gamma < 1.0, "gamma must be in [0, 1)"),
-                (0.0 <= self.gae_lambda <= 1.0, "gae_lambda must be in [0, 1]"),
-                (self.lr > 0, "lr must be > 0"),
-                (self.grad_clip > 0, "grad_clip must be > 0"),
-                (min(self.actor_hidden, default=0) >= 1, "actor_hidden must be positive widths"),
-                (min(self.critic_hidden, default=0) >= 1, "critic_hidden must be positive widths"),
-                (self.clip_eps > 0, "clip_eps must be > 0"),
-                (self.value_coef >= 0, "value_coef must be >= 0"),
-                (self.entropy_coef >= 0, "entropy_coef must be >= 0"),
-                (self.action_l2 >= 0, "action_l2 must be >= 0"),
-                (self.num_epochs >= 1, "num_epochs must be >= 1"),
-                (self.num_minibatches >= 1, "num_minibatches must be >= 1"),
-            ],
-        )
+        checks = [
+            (self.lr > 0, "lr must be > 0"),
+            (self.clip_eps > 0, "clip_eps must be > 0"),
+            (self.value_coef >= 0, "value_coef must be >= 0"),
+            (self.action_l2 >= 0, "action_l2 must be >= 0"),
+        ]
+        check_config("mappo", checks + self.shared_checks())
 
     def build(self, obs_dim: int, state_dim: int, team_size: int) -> Algorithm:
         return make_mappo(self, obs_dim, state_dim, team_size)

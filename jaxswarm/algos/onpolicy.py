@@ -8,6 +8,7 @@ them being the one the update starts from.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from typing import Any
 
@@ -16,7 +17,49 @@ import distrax
 import jax
 import jax.numpy as jnp
 
+from jaxswarm.algos.base import AlgorithmConfig
+
 LOG_PROB_EDGE = 1e-6  # tanh-Gaussian actions are read inside (-1, 1) by this margin
+
+
+@dataclasses.dataclass(frozen=True)
+class OnPolicyConfig(AlgorithmConfig):
+    """Hyper-parameters the on-policy algorithms share (each sets its own defaults).
+
+    Attributes:
+        gamma: discount.
+        gae_lambda: λ of the returns along the trajectories.
+        grad_clip: global-norm clip of each gradient.
+        actor_hidden: widths of the policy network's hidden layers.
+        critic_hidden: widths of the critic's (value function's) hidden layers.
+        egocentric: the policy and the critic's observation input read `networks.body_frame(o)`.
+        entropy_coef: weight of the policy's entropy in its objective.
+        num_epochs: passes over each collection phase's trajectories.
+        num_minibatches: minibatches per pass (of the phase's env steps).
+    """
+
+    gamma: float = 0.95
+    gae_lambda: float = 0.95
+    grad_clip: float = 10.0
+    actor_hidden: tuple[int, ...] = (64, 64)
+    critic_hidden: tuple[int, ...] = (128, 128)
+    egocentric: bool = True
+    entropy_coef: float = 0.0
+    num_epochs: int = 1
+    num_minibatches: int = 4
+
+    def shared_checks(self) -> list[tuple[bool, str]]:
+        """The (ok, message) checks of these fields, for a subclass's `check_config`."""
+        return [
+            (0.0 <= self.gamma < 1.0, "gamma must be in [0, 1)"),
+            (0.0 <= self.gae_lambda <= 1.0, "gae_lambda must be in [0, 1]"),
+            (self.grad_clip > 0, "grad_clip must be > 0"),
+            (min(self.actor_hidden, default=0) >= 1, "actor_hidden must be positive widths"),
+            (min(self.critic_hidden, default=0) >= 1, "critic_hidden must be positive widths"),
+            (self.entropy_coef >= 0, "entropy_coef must be >= 0"),
+            (self.num_epochs >= 1, "num_epochs must be >= 1"),
+            (self.num_minibatches >= 1, "num_minibatches must be >= 1"),
+        ]
 
 
 def _like(x: chex.Array, ref: chex.Array) -> chex.Array:
