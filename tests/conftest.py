@@ -1,9 +1,11 @@
 """Test-session settings: cheaper XLA compilation and one compilation cache for the session.
 
 The tests run tiny configs, so compiling, not running, is most of their time:
-- XLA's CPU backend compiles with LLVM optimisation level 0 (`XLA_FLAGS`, appended to any the
-  caller set): about a quarter off the trainer and CLI tests. It changes how fast the compiled
-  code runs, not what it computes; speed is measured in experiments/, never here.
+- XLA's CPU backend compiles with LLVM optimisation level 0 and without its fusion emitters
+  (`XLA_FLAGS`, appended to any the caller set): each takes about a third off compiling a
+  trainer chunk. They change how fast the compiled code runs, not what it computes; speed is
+  measured in experiments/, never here. The few tests that run long compiled loops (the
+  learning smoke tests) ask for optimised code for those loops (`tests.helpers.OPTIMISED`).
 - Several tests compile the same programs (the runner's runs, the notebook's tiny run, the
   CLI's). JAX's persistent compilation cache, in a fresh temporary folder removed at the end,
   loads a program compiled once in the session instead of compiling it again. The folder is
@@ -21,7 +23,8 @@ import shutil
 import tempfile
 
 os.environ["XLA_FLAGS"] = (
-    os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=0"
+    os.environ.get("XLA_FLAGS", "")
+    + " --xla_backend_optimization_level=0 --xla_cpu_use_fusion_emitters=false"
 ).strip()
 
 import jax  # noqa: E402  (after XLA_FLAGS, which the backend reads when it starts)

@@ -28,6 +28,10 @@ def quiet_params(**overrides) -> EnvParams:
     return EnvParams(noise_pos_std=0.0, noise_heading_std=0.0).replace(**overrides)
 
 
+# compiler options for a long compiled loop: the suite compiles at LLVM level 0 (conftest.py),
+# which compiles fastest but runs a loop of thousands of updates about three times slower
+OPTIMISED = {"xla_backend_optimization_level": 1}
+
 NEVER = 2.0  # catch_threshold above every uniform: locks never become catches
 ALWAYS = 0.0  # catch_threshold at or below every uniform: every lock is a catch
 

@@ -33,7 +33,7 @@ def test_keep_holds_the_best_in_order_later_chunks_winning_ties():
 def test_reselect_orders_the_candidates_by_their_play_on_the_same_episodes():
     how = "min_win_rate"
     trainer = make_train(tiny_config())
-    policy = trainer.policy(trainer.init(jax.random.key(5)))
+    policy = trainer.algo.policy_params(trainer.algo.init(jax.random.key(5)))
     cands = selection.init(policy, 3)
     # distinct policies: chunk c's is the initial one scaled by c; slot 2 stays empty
     for chunk in (1, 2):

@@ -26,7 +26,8 @@ tree = lambda state: np.asarray(state.buffer.sum_tree_state.nodes)
 
 
 first = lambda tree: jax.tree.map(lambda x: x[0], tree)
-init_seeds = lambda trainer, seeds: jax.vmap(trainer.init)(jax.vmap(jax.random.key)(seeds))
+# jitted: an eager vmapped init dispatches op by op, several times slower than compiling it
+init_seeds = lambda trainer, seeds: jax.jit(jax.vmap(trainer.init))(jax.vmap(jax.random.key)(seeds))
 
 
 @pytest.fixture(scope="module")

@@ -32,7 +32,7 @@ def run():
     """Two chunks through one compiled chunk."""
     trainer = make_train(CONFIG)
     chunk = jax.jit(trainer.chunk)
-    states, metrics = [trainer.init(jax.random.key(0))], []
+    states, metrics = [jax.jit(trainer.init)(jax.random.key(0))], []
     for _ in range(2):
         state, m = chunk(states[-1])
         states.append(state)

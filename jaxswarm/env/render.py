@@ -168,19 +168,20 @@ def save_animation(
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.animation import FuncAnimation, PillowWriter
+    from PIL import Image
 
     pos = np.asarray(states.pos)
     steps = pos.shape[0] if length is None else min(pos.shape[0], length + 1)
     frames = sorted(set(range(0, steps, max(every, 1))) | {steps - 1})
     fig, ax = plt.subplots(figsize=(6, 6), dpi=dpi)
-
-    def update(t):
-        ax.clear()
+    images = []
+    for t in frames:  # one draw a frame; the axes are kept and only the last frame's artists go
+        for artist in [*ax.patches, *ax.lines]:
+            artist.remove()
         draw_state(ax, states, params, n_red, t=t, trails=pos[max(0, t - 20) : t + 1])
-        return ()
-
-    anim = FuncAnimation(fig, update, frames=frames, blit=False)
-    anim.save(path, writer=PillowWriter(fps=fps))
+        fig.canvas.draw()
+        images.append(Image.fromarray(np.asarray(fig.canvas.buffer_rgba())).convert("RGB"))
     plt.close(fig)
+    duration = round(1000 / fps)
+    images[0].save(path, save_all=True, append_images=images[1:], duration=duration, loop=0)
     return len(frames)

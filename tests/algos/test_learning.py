@@ -30,6 +30,7 @@ from jaxswarm.algos import (
     make_smfmarl,
     make_sqddpg,
 )
+from tests.helpers import OPTIMISED
 
 pytestmark = pytest.mark.slow
 
@@ -116,9 +117,8 @@ def test_update_learns_a_per_agent_bandit(name):
 
     state = algo.init(jax.random.key(0))
     before = greedy_error(algo, algo.policy_params(state))
-    state, _ = jax.jit(lambda s, k: jax.lax.scan(step, s, k))(
-        state, jax.random.split(jax.random.key(1), 1500)
-    )
+    learn = jax.jit(lambda s, k: jax.lax.scan(step, s, k), compiler_options=OPTIMISED)
+    state, _ = learn(state, jax.random.split(jax.random.key(1), 1500))
     after = greedy_error(algo, algo.policy_params(state))
     assert before > 0.3  # the untrained actor sits near a = 0
     assert after < BAR.get(name, 0.05), f"{name}: greedy error {before:.3f} -> {after:.3f}"
