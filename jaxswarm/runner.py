@@ -25,6 +25,7 @@ from collections.abc import Callable
 from typing import Any
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from jaxswarm import opponents, selection
@@ -69,6 +70,7 @@ class _Programs:
         evaluate, final = ev(config.select.eval_episodes), ev(config.select.final_eval_episodes)
         self.init = jax.jit(jax.vmap(trainer.init))
         self.chunk = jax.jit(jax.vmap(trainer.chunk))
+        self.finite = jax.jit(jax.vmap(_all_finite))  # per seed: every float in the algo state
         self.evaluate = jax.jit(
             jax.vmap(
                 lambda a, pool, key: evaluate(algo.policy_params(a), opponents.latest(pool), key)
@@ -89,6 +91,28 @@ class _Programs:
             self.output = jax.vmap(trainer.policy)
         else:
             self.output = jax.vmap(lambda ts: selection.best(ts.candidates))
+
+
+class DivergedError(FloatingPointError):
+    """A run stopped because a loss, a metric or a parameter became NaN or infinite."""
+
+
+def _all_finite(tree) -> jax.Array:
+    leaves = [x for x in jax.tree.leaves(tree) if jnp.issubdtype(x.dtype, jnp.floating)]
+    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in leaves]))
+
+
+def _non_finite(config: TrainConfig, metrics: dict, params_finite: np.ndarray) -> str | None:
+    """What became non-finite in a chunk ("critic_loss is nan for seed 3"), or None."""
+    seeds = np.arange(config.seed, config.seed + config.num_seeds)
+    for name in sorted(metrics):
+        value = np.asarray(metrics[name])
+        if np.issubdtype(value.dtype, np.floating) and not np.all(np.isfinite(value)):
+            bad = ~np.isfinite(value)
+            return f"{name} is {value[bad][0]} for seed {seeds[bad][0]}"
+    if not np.all(params_finite):
+        return f"the parameters are not all finite for seed {seeds[~params_finite][0]}"
+    return None
 
 
 def _program_key(config: TrainConfig) -> TrainConfig:
@@ -112,8 +136,10 @@ def run(config: TrainConfig, progress: bool = True) -> RunResult:
     `checkpoint_every` reuses the compiled programs instead of tracing and compiling again.
 
     Raises FileExistsError when `out` already holds a run (and `resume` is off),
-    FileNotFoundError when `resume` finds no run, and ValueError when the run there has another
-    config or its checkpoint does not match.
+    FileNotFoundError when `resume` finds no run, ValueError when the run there has another
+    config or its checkpoint does not match, and DivergedError when a chunk's metrics or the
+    algorithm's parameters became NaN or infinite: that chunk's metrics line is written, its
+    state is not checkpointed, and the run's latest checkpoint is the last one before it.
     """
     _open_run_dir(config)
     trainer, programs = _compiled(_program_key(config))
@@ -175,6 +201,16 @@ def _loop(config, programs: _Programs, ckpt: Checkpointer, state, start: int, pr
                 state = state.replace(candidates=cands)
         ev = jax.device_get(ev)
         _append_records(config, c + 1, t_chunk, metrics, ev, state)
+        diverged = _non_finite(config, metrics, np.asarray(programs.finite(state.algo)))
+        if diverged:  # no checkpoint of this state: the last one written stays the latest
+            bar.close()
+            ckpt.wait()
+            kept = ckpt.latest_step()
+            where = f"chunk {kept}'s checkpoint" if kept else "no checkpoint (none was due yet)"
+            raise DivergedError(
+                f"chunk {c + 1}: {diverged}; the run stopped and keeps {where} in "
+                f"{os.path.join(config.out, 'checkpoints')}"
+            )
         if (c + 1) % config.checkpoint_every == 0 or c + 1 == config.num_chunks:
             ckpt.save(c + 1, state, programs.output(state))
         bar.update(steps * seeds)

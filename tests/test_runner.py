@@ -6,12 +6,14 @@ import os
 import shutil
 
 import jax
+import jax.numpy as jnp
 import nbformat
 import numpy as np
 import pytest
 from nbclient import NotebookClient
 
 import jaxswarm
+from jaxswarm import runner
 from jaxswarm.cli import main
 from tests.helpers import tiny_config
 from tests.test_notebook import PATH, outputs
@@ -113,6 +115,53 @@ def test_resume_after_the_last_checkpoint_records_the_reselection(result, tmp_pa
     (copy / "final.json").unlink()
     resumed = jaxswarm.run(tiny_config(out=str(copy), checkpoint_every=3, resume=True), False)
     assert without_timing(resumed.final) == without_timing(res.final)
+
+
+def test_a_diverged_run_stops_with_one_line_and_resumes_from_its_last_good_checkpoint(
+    result, tmp_path, monkeypatch, capsys
+):
+    """Chunk 3's parameters turn to NaN: `jaxswarm train` stops with one line and exit status
+    1, writes chunk 3's metrics but no checkpoint of it, and a resume from chunk 2's
+    checkpoint gives the uninterrupted run's result."""
+    out, config, res = result
+    _, programs = runner._compiled(runner._program_key(config))  # the CLI run's programs
+    chunk, calls = programs.chunk, []
+
+    def poisoned(state):
+        state, metrics = chunk(state)
+        calls.append(1)
+        if len(calls) == 3:
+            nan = lambda x: x * jnp.nan if jnp.issubdtype(x.dtype, jnp.floating) else x
+            state = state.replace(algo=jax.tree.map(nan, state.algo))
+        return state, metrics
+
+    monkeypatch.setattr(programs, "chunk", poisoned)
+    run_dir = tmp_path / "diverged"
+    assert main(["train", *TINY_ARGS, "--checkpoint-every", "1", "--out", str(run_dir)]) == 1
+    err = capsys.readouterr().err  # the progress bar, then the one line
+    assert "Traceback" not in err and err.endswith(
+        "\njaxswarm train: error: chunk 3: the parameters are not all finite for seed 0; the "
+        f"run stopped and keeps chunk 2's checkpoint in {run_dir / 'checkpoints'}\n"
+    )
+    assert sorted(os.listdir(run_dir / "checkpoints")) == ["1", "2"]
+    assert [r["chunk"] for r in records_of(run_dir)] == [1, 2, 3]
+    assert not (run_dir / "final.json").exists()
+    monkeypatch.undo()
+    resumed = jaxswarm.run(tiny_config(out=str(run_dir), checkpoint_every=1, resume=True), False)
+    assert without_timing(resumed.final) == without_timing(res.final)
+    assert [r["chunk"] for r in records_of(run_dir)] == [1, 2, 3, 4]
+
+
+def test_a_non_finite_metric_is_named_with_its_seed():
+    config = tiny_config(seed=5, num_seeds=2)
+    finite = np.array([True, True])
+    metrics = {"episodes": np.array([3, 4]), "critic_loss": np.array([0.5, np.inf])}
+    assert runner._non_finite(config, metrics, finite) == "critic_loss is inf for seed 6"
+    metrics["critic_loss"] = np.array([0.5, 0.25])
+    assert runner._non_finite(config, metrics, finite) is None
+    assert runner._non_finite(config, metrics, np.array([False, True])) == (
+        "the parameters are not all finite for seed 5"
+    )
 
 
 def test_a_run_directory_is_never_overwritten_and_resumes_only_with_its_config(result, tmp_path):
