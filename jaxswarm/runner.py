@@ -98,8 +98,11 @@ class DivergedError(FloatingPointError):
 
 
 def _all_finite(tree) -> jax.Array:
-    leaves = [x for x in jax.tree.leaves(tree) if jnp.issubdtype(x.dtype, jnp.floating)]
-    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in leaves]))
+    finite = jnp.array(True)
+    for x in jax.tree.leaves(tree):
+        if jnp.issubdtype(x.dtype, jnp.floating):
+            finite &= jnp.all(jnp.isfinite(x))
+    return finite
 
 
 def _non_finite(config: TrainConfig, metrics: dict, params_finite: np.ndarray) -> str | None:
@@ -205,11 +208,10 @@ def _loop(config, programs: _Programs, ckpt: Checkpointer, state, start: int, pr
         if diverged:  # no checkpoint of this state: the last one written stays the latest
             bar.close()
             ckpt.wait()
-            kept = ckpt.latest_step()
-            where = f"chunk {kept}'s checkpoint" if kept else "no checkpoint (none was due yet)"
+            kept, folder = ckpt.latest_step(), os.path.join(config.out, "checkpoints")
+            keeps = f"keeps chunk {kept}'s checkpoint in {folder}" if kept else None
             raise DivergedError(
-                f"chunk {c + 1}: {diverged}; the run stopped and keeps {where} in "
-                f"{os.path.join(config.out, 'checkpoints')}"
+                f"chunk {c + 1}: {diverged}; the run stopped and {keeps or 'has no checkpoint'}"
             )
         if (c + 1) % config.checkpoint_every == 0 or c + 1 == config.num_chunks:
             ckpt.save(c + 1, state, programs.output(state))

@@ -120,33 +120,45 @@ def test_resume_after_the_last_checkpoint_records_the_reselection(result, tmp_pa
 def test_a_diverged_run_stops_with_one_line_and_resumes_from_its_last_good_checkpoint(
     result, tmp_path, monkeypatch, capsys
 ):
-    """Chunk 3's parameters turn to NaN: `jaxswarm train` stops with one line and exit status
-    1, writes chunk 3's metrics but no checkpoint of it, and a resume from chunk 2's
-    checkpoint gives the uninterrupted run's result."""
+    """A chunk's parameters turn to NaN: `jaxswarm train` stops with one line and exit status
+    1, writes that chunk's metrics but no checkpoint of it, and a resume from the checkpoint
+    before gives the uninterrupted run's result."""
     out, config, res = result
     _, programs = runner._compiled(runner._program_key(config))  # the CLI run's programs
-    chunk, calls = programs.chunk, []
+    chunk = programs.chunk
 
-    def poisoned(state):
-        state, metrics = chunk(state)
-        calls.append(1)
-        if len(calls) == 3:
-            nan = lambda x: x * jnp.nan if jnp.issubdtype(x.dtype, jnp.floating) else x
-            state = state.replace(algo=jax.tree.map(nan, state.algo))
-        return state, metrics
+    def train(run_dir, poisoned_chunk):
+        calls = []
 
-    monkeypatch.setattr(programs, "chunk", poisoned)
-    run_dir = tmp_path / "diverged"
-    assert main(["train", *TINY_ARGS, "--checkpoint-every", "1", "--out", str(run_dir)]) == 1
-    err = capsys.readouterr().err  # the progress bar, then the one line
-    assert "Traceback" not in err and err.endswith(
-        "\njaxswarm train: error: chunk 3: the parameters are not all finite for seed 0; the "
-        f"run stopped and keeps chunk 2's checkpoint in {run_dir / 'checkpoints'}\n"
+        def poisoned(state):
+            state, metrics = chunk(state)
+            calls.append(1)
+            if len(calls) == poisoned_chunk:
+                nan = lambda x: x * jnp.nan if jnp.issubdtype(x.dtype, jnp.floating) else x
+                state = state.replace(algo=jax.tree.map(nan, state.algo))
+            return state, metrics
+
+        monkeypatch.setattr(programs, "chunk", poisoned)
+        code = main(["train", *TINY_ARGS, "--checkpoint-every", "1", "--out", str(run_dir)])
+        monkeypatch.undo()
+        err = capsys.readouterr().err  # the progress bar, then the one line
+        assert code == 1 and "Traceback" not in err
+        return err.splitlines()[-1]
+
+    first = tmp_path / "first"
+    assert train(first, 1) == (
+        "jaxswarm train: error: chunk 1: the parameters are not all finite for seed 0; the run "
+        "stopped and has no checkpoint"
+    )
+    assert os.listdir(first / "checkpoints") == []
+    run_dir = tmp_path / "third"
+    assert train(run_dir, 3) == (
+        "jaxswarm train: error: chunk 3: the parameters are not all finite for seed 0; the run "
+        f"stopped and keeps chunk 2's checkpoint in {run_dir / 'checkpoints'}"
     )
     assert sorted(os.listdir(run_dir / "checkpoints")) == ["1", "2"]
     assert [r["chunk"] for r in records_of(run_dir)] == [1, 2, 3]
     assert not (run_dir / "final.json").exists()
-    monkeypatch.undo()
     resumed = jaxswarm.run(tiny_config(out=str(run_dir), checkpoint_every=1, resume=True), False)
     assert without_timing(resumed.final) == without_timing(res.final)
     assert [r["chunk"] for r in records_of(run_dir)] == [1, 2, 3, 4]
