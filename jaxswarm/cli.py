@@ -163,12 +163,10 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         run(config)
-    except (ValueError, FileNotFoundError, FileExistsError) as err:
+    except (ValueError, FileNotFoundError, FileExistsError, FloatingPointError) as err:
         print(f"jaxswarm {name}: error: {err}", file=sys.stderr)
-        return 2
-    except FloatingPointError as err:  # the run diverged (runner.DivergedError): not bad input
-        print(f"jaxswarm {name}: error: {err}", file=sys.stderr)
-        return 1
+        # a run that diverged (runner.DivergedError) is not bad input
+        return 1 if isinstance(err, FloatingPointError) else 2
     return 0
 
 

@@ -209,10 +209,8 @@ def _loop(config, programs: _Programs, ckpt: Checkpointer, state, start: int, pr
             bar.close()
             ckpt.wait()
             kept, folder = ckpt.latest_step(), os.path.join(config.out, "checkpoints")
-            keeps = f"keeps chunk {kept}'s checkpoint in {folder}" if kept else None
-            raise DivergedError(
-                f"chunk {c + 1}: {diverged}; the run stopped and {keeps or 'has no checkpoint'}"
-            )
+            keeps = f"keeps chunk {kept}'s checkpoint in {folder}" if kept else "has no checkpoint"
+            raise DivergedError(f"chunk {c + 1}: {diverged}; the run stopped and {keeps}")
         if (c + 1) % config.checkpoint_every == 0 or c + 1 == config.num_chunks:
             ckpt.save(c + 1, state, programs.output(state))
         bar.update(steps * seeds)
