@@ -53,7 +53,9 @@ class Checkpointer:
     def __init__(self, run_dir: str, keep: int = 1):
         path = os.path.abspath(os.path.join(run_dir, "checkpoints"))
         options = ocp.CheckpointManagerOptions(max_to_keep=keep, create=True)
-        self.manager = ocp.CheckpointManager(path, options=options, item_names=ITEMS)
+        handlers = {item: ocp.StandardCheckpointHandler() for item in ITEMS}
+        self.manager = ocp.CheckpointManager(path, options=options, item_handlers=handlers)
+        self.path = path
 
     def latest_step(self) -> int | None:
         return self.manager.latest_step()
@@ -71,11 +73,22 @@ class Checkpointer:
         step = self.latest_step() if step is None else step
         if step is None:
             raise FileNotFoundError(missing)
-        args = ocp.args.Composite(**{item: ocp.args.StandardRestore(_abstract(like))})
+        where = f"checkpoint {step} in {self.path}"
+        try:
+            stored = self.manager.item_metadata(step)[item]
+        except Exception as err:  # orbax and tensorstore raise many kinds for a bad file
+            raise ValueError(f"{where} is unreadable: {_first_line(err)}") from None
+        if stored is None:
+            raise ValueError(f"{where} has no {item!r} item: not a jaxswarm checkpoint")
+        expected = _abstract(like)
+        differs = _differences(_layout(stored), _layout(expected), item)
+        if differs:
+            raise ValueError(f"{where} does not match this config: {differs}")
+        args = ocp.args.Composite(**{item: ocp.args.StandardRestore(expected)})
         try:
             out = self.manager.restore(step, args=args)
-        except (ValueError, KeyError, TypeError) as err:
-            raise ValueError(f"checkpoint {step} does not match this config: {err}") from None
+        except Exception as err:
+            raise ValueError(f"{where} is corrupt or truncated: {_first_line(err)}") from None
         return step, _from_saveable(out[item], like)
 
     def restore(self, like_state: Any, step: int | None = None) -> tuple[int, Any]:
@@ -95,6 +108,32 @@ class Checkpointer:
 
     def close(self) -> None:
         self.manager.close()
+
+
+def _layout(tree: Any) -> dict[str, str]:
+    """{"algo.actor.mlp.layers.0.kernel": "float32[1, 41, 8]", ...} of an array tree."""
+    name = lambda k: str(getattr(k, "name", getattr(k, "key", getattr(k, "idx", k))))
+    return {
+        ".".join(name(k) for k in path): f"{np.dtype(x.dtype).name}{list(x.shape)}"
+        for path, x in jax.tree_util.tree_flatten_with_path(tree)[0]
+    }
+
+
+def _differences(stored: dict[str, str], expected: dict[str, str], item: str) -> str:
+    """The first array that differs between a checkpoint and this config, and how many do."""
+    lines = [
+        f"{item}.{path} is {stored.get(path, 'absent')} there, {expected.get(path, 'absent')} here"
+        for path in sorted(set(stored) | set(expected))
+        if stored.get(path) != expected.get(path)
+    ]
+    if len(lines) > 1:
+        lines[0] += f" (and {len(lines) - 1} more arrays differ)"
+    return lines[0] if lines else ""
+
+
+def _first_line(err: Exception) -> str:
+    text = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+    return text if len(text) <= 200 else text[:197] + "..."
 
 
 def load_policy(run_dir: str, seed_index: int = 0):

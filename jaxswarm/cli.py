@@ -8,8 +8,11 @@ or infinite loss or parameter) ends with one line and exit status 1.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
+import io
 import os
+import re
 import sys
 import time
 
@@ -46,12 +49,14 @@ class RenderConfig:
                 raise ValueError(
                     f"--{side} {name!r} is not a policy; choose from {sorted(REFERENCE_POLICIES)}"
                 )
-        for field in ("n_red", "n_blue", "steps", "fps"):
-            if getattr(self, field) < 1:
-                raise ValueError(f"--{field.replace('_', '-')} must be >= 1")
-        for field in ("n_obs", "n_obs_allies"):
-            if getattr(self, field) < 0:
-                raise ValueError(f"--{field.replace('_', '-')} must be >= 0")
+        for fields, low in (
+            (("n_red", "n_blue", "steps", "fps"), 1),
+            (("n_obs", "n_obs_allies"), 0),
+        ):
+            for field in fields:
+                if getattr(self, field) < low:
+                    flag = field.replace("_", "-")
+                    raise ValueError(f"--{flag} must be >= {low}, got {getattr(self, field)}")
 
 
 def render(cfg: RenderConfig) -> dict:
@@ -105,11 +110,12 @@ def render(cfg: RenderConfig) -> dict:
     return summary
 
 
-def train(config) -> dict:
-    """`jaxswarm train`: the run of `config` (`jaxswarm.run`); returns its final.json."""
+def train(args) -> dict:
+    """`jaxswarm train`: the run of a config (`jaxswarm.run`); returns its final.json."""
     from jaxswarm.runner import run
 
-    return run(config).final
+    config, overwrite = args
+    return run(config, overwrite=overwrite).final
 
 
 def parse_train_args(args: list[str]):
@@ -127,18 +133,61 @@ def parse_train_args(args: list[str]):
     base = presets.preset(name)
     description = (
         f"Train by self-play (preset {name}; --preset default or paper, see jaxswarm.presets). "
-        "Writes config.json, metrics.jsonl, curves.png, final.json and checkpoints/ to --out."
+        "Writes config.json, sessions.jsonl, metrics.jsonl, curves.png, final.json and "
+        "checkpoints/ to --out; --overwrite replaces a run there (those files only)."
     )
     return tyro.cli(
         type(base), default=base, args=rest, prog="jaxswarm train", description=description
     )
 
 
+def parse_train_command(args: list[str]):
+    """(config, overwrite) of `jaxswarm train ARGS`: `--overwrite` replaces a run in `--out`
+    (`jaxswarm.run`'s `overwrite`; how to start, not part of the run's config)."""
+    parser = argparse.ArgumentParser(add_help=False, allow_abbrev=False, exit_on_error=False)
+    parser.add_argument("--overwrite", action="store_true")
+    known, rest = parser.parse_known_args(args)
+    return parse_train_args(rest), known.overwrite
+
+
 def parse_render_args(args: list[str]) -> RenderConfig:
     return tyro.cli(RenderConfig, args=args, prog="jaxswarm render")
 
 
-COMMANDS = {"train": (parse_train_args, train), "render": (parse_render_args, render)}
+COMMANDS = {"train": (parse_train_command, train), "render": (parse_render_args, render)}
+
+
+def usage_error(panel: str) -> str:
+    """tyro's error panel as one line: its message and the first option it suggests.
+
+    A panel is a title, rules of dashes between its sections, and a frame (box characters in
+    a terminal): "Value error / Error parsing --seed: invalid literal for int() ... / Argument
+    helptext: ..." becomes "--seed: invalid literal for int() ...". A config's own check
+    comes through as "Error parsing <section>: <its message>" and becomes its message.
+    """
+    sections, lines = [], []
+    for line in panel.splitlines():
+        line = line.strip().strip("│╭╮╰╯").strip()
+        if line and set(line) <= set("-─ "):
+            sections.append(lines)
+            lines = []
+        elif line:
+            lines.append(line.strip("─ "))
+    sections.append(lines)
+    sections = [section for section in sections if section]
+    if sections and len(sections[0]) == 1:  # the title above a rule (no frame drawn)
+        sections = sections[1:]
+    else:  # the title in the frame's top edge, the message below it
+        sections[0] = sections[0][1:] if sections else []
+    if not sections or not sections[0]:
+        return " ".join(panel.split())  # not a panel this parser knows: all of it, one line
+    message = " ".join(sections[0])
+    message = re.sub(r"^Error parsing (--\S+:)", r"\1", message)
+    message = re.sub(r"^Error parsing [^-\s]\S*: ", "", message)
+    for section in sections[1:]:
+        if section[:1] == ["Perhaps you meant:"] and len(section) > 1:
+            message += f"; did you mean {section[1].split()[0]}?"
+    return message
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -154,13 +203,26 @@ def main(argv: list[str] | None = None) -> int:
         )
         return 2
     parse, run = COMMANDS[name]
+    panel = io.StringIO()  # tyro's usage errors; --help goes to stdout as it is
+    columns = os.environ.get("COLUMNS")
     try:
-        config = parse(rest)
-    except SystemExit as done:  # tyro has printed the usage error (or --help)
-        return done.code if isinstance(done.code, int) else 2
+        if not {"-h", "--help"} & set(rest):
+            os.environ["COLUMNS"] = "1000"  # the error panel's lines unwrapped
+        with contextlib.redirect_stderr(panel):
+            config = parse(rest)
+    except SystemExit as done:  # a usage error (or --help)
+        code = done.code if isinstance(done.code, int) else 2
+        if code:
+            print(f"jaxswarm {name}: error: {usage_error(panel.getvalue())}", file=sys.stderr)
+        return code
     except ValueError as err:
         print(f"jaxswarm {name}: error: {err}", file=sys.stderr)
         return 2
+    finally:
+        if columns is None:
+            os.environ.pop("COLUMNS", None)
+        else:
+            os.environ["COLUMNS"] = columns
     try:
         run(config)
     except (ValueError, FileNotFoundError, FileExistsError, FloatingPointError) as err:

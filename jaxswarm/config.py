@@ -61,12 +61,19 @@ class EnvConfig:
 
     def __post_init__(self):
         check_config(
+            self,
             "env",
             [
                 (self.team_size >= 1, "team_size must be >= 1"),
                 (self.max_steps >= 1, "max_steps must be >= 1"),
-                (self.n_obs >= 1, "n_obs must be >= 1"),
-                (self.n_obs_allies >= 0, "n_obs_allies must be >= 0"),
+                (
+                    1 <= self.n_obs <= self.team_size,
+                    f"n_obs must be in [1, team_size = {self.team_size}]",
+                ),
+                (
+                    0 <= self.n_obs_allies <= self.team_size - 1,
+                    f"n_obs_allies must be in [0, team_size - 1 = {self.team_size - 1}]",
+                ),
                 (self.advantage_range >= 0, "advantage_range must be >= 0 (0: eq. 18 as written)"),
                 (self.reward_scale > 0, "reward_scale must be > 0"),
             ],
@@ -90,6 +97,7 @@ class CollectConfig:
 
     def __post_init__(self):
         check_config(
+            self,
             "collect",
             [
                 (self.num_envs >= 2 and self.num_envs % 2 == 0, "num_envs must be even and >= 2"),
@@ -117,6 +125,7 @@ class ReplayConfig:
 
     def __post_init__(self):
         check_config(
+            self,
             "replay",
             [
                 (self.buffer_size >= 2, "buffer_size must be >= 2"),
@@ -124,6 +133,7 @@ class ReplayConfig:
                     self.batch_size >= 2 and self.batch_size % 2 == 0,
                     "batch_size must be even, >= 2",
                 ),
+                (self.batch_size <= self.buffer_size, "batch_size must be <= buffer_size"),
                 (self.updates_per_rollout >= 0, "updates_per_rollout must be >= 0"),
             ],
         )
@@ -151,6 +161,7 @@ class SelfPlayConfig:
 
     def __post_init__(self):
         check_config(
+            self,
             "selfplay",
             [
                 (self.interval >= 1, "interval must be >= 1"),
@@ -189,6 +200,7 @@ class SelectConfig:
     def __post_init__(self):
         even = lambda x: x >= 2 and x % 2 == 0
         check_config(
+            self,
             "select",
             [
                 (even(self.eval_episodes), "eval_episodes must be even and >= 2"),
@@ -243,7 +255,8 @@ class TrainConfig:
     def __post_init__(self):
         half = self.collect.num_envs // 2
         check_config(
-            "train",
+            self,
+            "",
             [
                 (self.algo in ALGORITHMS, f"algo must be one of {sorted(ALGORITHMS)}"),
                 (self.total_env_steps >= 1, "total_env_steps must be >= 1"),
@@ -252,18 +265,18 @@ class TrainConfig:
                 (self.num_seeds >= 1, "num_seeds must be >= 1"),
                 (
                     self.replay.buffer_size >= 2 * self.steps_per_iteration,
-                    "replay.buffer_size must hold at least one collection phase "
-                    "(2 * collect.num_envs * collect.rollout_len team transitions)",
+                    "replay.buffer_size must hold one collection phase, 2 * collect.num_envs "
+                    f"* collect.rollout_len = {2 * self.steps_per_iteration} team transitions",
                 ),
                 (
                     getattr(getattr(self, self.algo, None), "num_minibatches", 1)
                     <= self.steps_per_iteration,
-                    f"{self.algo}.num_minibatches must be <= collect.num_envs * "
-                    "collect.rollout_len (the env steps of one collection phase)",
+                    f"{self.algo}.num_minibatches must be <= the env steps of one collection "
+                    f"phase, collect.num_envs * collect.rollout_len = {self.steps_per_iteration}",
                 ),
                 (
                     half % self.selfplay.pool == 0,
-                    "selfplay.pool must divide collect.num_envs / 2",
+                    f"selfplay.pool must divide collect.num_envs / 2 = {half}",
                 ),
             ],
         )

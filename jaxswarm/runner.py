@@ -4,7 +4,8 @@
     result.final["eval"]["random"]["win_rate"]   # what final.json holds
     policy, params = result.policy()             # the output policy, as `load_policy` gives
 
-A run initialises (or, with `resume`, restores) the train state of every seed, then per chunk:
+A run initialises (or, with `resume`, restores) the train state of every seed and appends to
+`sessions.jsonl` what this session runs on (`session_record`), then per chunk:
 the compiled collect-and-learn chunk (`jaxswarm.train`), an evaluation against the frozen
 opponent and the reference policies, the selection of candidates (`jaxswarm.selection`), one
 line per seed in `metrics.jsonl`, and every `checkpoint_every` chunks an orbax checkpoint. At
@@ -34,7 +35,15 @@ from jaxswarm.config import TrainConfig, config_from_dict, config_to_dict
 from jaxswarm.evaluate import make_evaluate
 from jaxswarm.train import Trainer, TrainState, make_train
 
-FILES = ("config.json", "metrics.jsonl", "curves.png", "final.json", "checkpoints/")
+FILES = (
+    "config.json",
+    "sessions.jsonl",
+    "metrics.jsonl",
+    "curves.png",
+    "final.json",
+    "checkpoints/",
+)
+PACKAGES = ("jax", "jaxlib", "flax", "optax", "chex", "distrax", "flashbax", "orbax-checkpoint")
 FINAL_STREAM, RESELECT_STREAM = 20_000, 30_000  # seed offsets of the end-of-run episodes
 
 
@@ -132,19 +141,25 @@ def _compiled(config: TrainConfig) -> tuple[Trainer, _Programs]:
     return trainer, _Programs(trainer)
 
 
-def run(config: TrainConfig, progress: bool = True) -> RunResult:
+def run(config: TrainConfig, progress: bool = True, overwrite: bool = False) -> RunResult:
     """Runs (or with `config.resume`, continues) the training run of `config` in `config.out`
-    and returns its result; `progress` shows a progress bar and a summary on the terminal.
+    and returns its result; `progress` shows a progress bar and a summary on the terminal;
+    `overwrite` deletes the run in `out` first (its `FILES`, nothing else there).
     A later run in the same process whose config differs only in `out`, `resume`, `seed` or
     `checkpoint_every` reuses the compiled programs instead of tracing and compiling again.
 
-    Raises FileExistsError when `out` already holds a run (and `resume` is off),
+    Raises FileExistsError when `out` already holds a run (and neither `resume` nor
+    `overwrite` is on),
     FileNotFoundError when `resume` finds no run, ValueError when the run there has another
     config or its checkpoint does not match, and DivergedError when a chunk's metrics or the
     algorithm's parameters became NaN or infinite: that chunk's metrics line is written, its
     state is not checkpointed, and the run's latest checkpoint is the last one before it.
     """
-    _open_run_dir(config)
+    if overwrite and config.resume:
+        raise ValueError(
+            "overwrite and resume exclude each other: one replaces the run, one continues it"
+        )
+    _open_run_dir(config, overwrite)
     trainer, programs = _compiled(_program_key(config))
     seeds = np.arange(config.seed, config.seed + config.num_seeds)
     state = programs.init(jax.vmap(jax.random.key)(seeds))
@@ -155,6 +170,7 @@ def run(config: TrainConfig, progress: bool = True) -> RunResult:
             start, state = ckpt.restore(state)
         metrics_path = os.path.join(config.out, "metrics.jsonl")
         _keep_records(metrics_path, start)
+        _append_session(config, start)
         if progress:
             print(_header(config, state, start))
         state, reselected, seconds = _loop(config, programs, ckpt, state, start, progress)
@@ -256,11 +272,12 @@ def _finish(config, trainer, programs: _Programs, state, reselected, seconds: fl
     return final
 
 
-def _open_run_dir(config: TrainConfig) -> None:
-    """Creates the run directory with its config.json, or checks the one there on resume."""
+def _open_run_dir(config: TrainConfig, overwrite: bool = False) -> None:
+    """Creates the run directory with its config.json (deleting the run there first with
+    `overwrite`), or checks the one there on resume."""
     path = os.path.join(config.out, "config.json")
     saved = config_to_dict(config)
-    saved.pop("resume")
+    saved.pop("resume")  # how this session starts the run is not part of the run's config
     if config.resume:
         if not os.path.exists(path):
             raise FileNotFoundError(f"--resume: no run in {config.out} (config.json missing)")
@@ -274,12 +291,77 @@ def _open_run_dir(config: TrainConfig) -> None:
             raise ValueError(
                 f"--resume: config differs from the run in {config.out}: {'; '.join(diff)}"
             )
-    elif os.path.exists(path):
+    elif overwrite:
+        _delete_run(config.out)
+    elif any(os.path.exists(os.path.join(config.out, name)) for name in FILES):
         raise FileExistsError(
-            f"{config.out} already holds a run; pass --resume or choose another --out"
+            f"{config.out} already holds a run: pass --resume to continue it, --overwrite to "
+            "replace it, or another --out"
         )
     os.makedirs(config.out, exist_ok=True)
     write_json(path, saved)
+
+
+def session_record(start_chunk: int = 0) -> dict:
+    """What a session of a run ran on: its start, the software (package versions, the git
+    revision of a source checkout, None for an installed package), the JAX backend and
+    devices, and the command line."""
+    import importlib.metadata
+    import platform
+    import sys
+
+    versions = {}
+    for name in ("jaxswarm", *PACKAGES):
+        try:
+            versions[name] = importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            versions[name] = None
+    return {
+        "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "start_chunk": start_chunk,
+        "python": platform.python_version(),
+        "platform": platform.platform(),
+        "packages": versions,
+        "git": _git_revision(),
+        "backend": jax.default_backend(),
+        "devices": [str(d) for d in jax.devices()],
+        "argv": sys.argv,
+    }
+
+
+def _git_revision() -> dict | None:
+    """{"revision", "dirty"} of the git checkout jaxswarm is imported from, or None."""
+    import subprocess
+
+    source = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    git = lambda *args: subprocess.run(
+        ["git", "-C", source, *args], capture_output=True, text=True, timeout=10, check=True
+    ).stdout.strip()
+    try:
+        if os.path.realpath(git("rev-parse", "--show-toplevel")) != os.path.realpath(source):
+            return None  # an installed copy inside some other repository
+        dirty = bool(git("status", "--porcelain", "--untracked-files=no"))
+        return {"revision": git("rev-parse", "HEAD"), "dirty": dirty}
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+def _append_session(config: TrainConfig, start: int) -> None:
+    with open(os.path.join(config.out, "sessions.jsonl"), "a") as f:
+        f.write(json.dumps(session_record(start)) + "\n")
+
+
+def _delete_run(run_dir: str) -> None:
+    """Deletes the files a run writes (and their temporary copies), nothing else."""
+    import shutil
+
+    for name in FILES:
+        path = os.path.join(run_dir, name.rstrip("/"))
+        if name.endswith("/"):
+            shutil.rmtree(path, ignore_errors=True)
+        for file in (path, path + ".tmp"):
+            if os.path.isfile(file):
+                os.remove(file)
 
 
 def _differences(run: dict, given: dict, prefix: str = "", skip: tuple = ()) -> list[str]:

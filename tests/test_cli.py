@@ -40,23 +40,16 @@ def test_unknown_command():
     assert main(["fly"]) == 2
 
 
-def test_train_refuses_bad_input_cleanly(tmp_path, capsys):
+def test_a_bad_value_is_one_line_in_a_shell(tmp_path):
+    """As a user's shell sees it (tests/test_bad_input.py has every case, in process)."""
     out = tmp_path / "run"
-    cases = [
-        (["--collect.num-envs", "3"], "collect: num_envs must be even"),
-        (["--resume"], "no run"),
-        (["--preset", "best"], "--preset"),
-        (["--preset"], "--preset"),
-    ]
-    for extra, message in cases:
-        assert main(["train", *TINY_ARGS, "--out", str(out), *extra]) == 2
-        err = capsys.readouterr().err
-        assert message in err and "Traceback" not in err, err
-    # a value tyro rejects, as a user's shell sees it
     proc = cli("train", *TINY_ARGS, "--out", str(out), "--select.score", "best")
-    assert proc.returncode == 2 and "select.score" in proc.stderr
-    assert "Traceback" not in proc.stderr
-    assert not (out / "config.json").exists()
+    assert proc.returncode == 2
+    assert proc.stderr.splitlines() == [
+        "jaxswarm train: error: invalid choice 'best' for argument '--select.score'. Expected "
+        "one of ('min_win_rate', 'mean_win_rate')."
+    ]
+    assert not out.exists()
 
 
 def test_load_policy_of_a_missing_run_is_a_clear_error(tmp_path):

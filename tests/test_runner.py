@@ -41,8 +41,12 @@ def without_timing(final):
 def test_a_run_writes_its_files_as_it_goes(result):
     out, config, res = result
     assert sorted(os.listdir(out / "checkpoints")) == ["3", "4"]  # every 3rd chunk, and the last
-    for name in ("config.json", "metrics.jsonl", "curves.png", "final.json"):
+    for name in ("config.json", "sessions.jsonl", "metrics.jsonl", "curves.png", "final.json"):
         assert (out / name).stat().st_size > 0, name
+    (session,) = [json.loads(line) for line in (out / "sessions.jsonl").read_text().splitlines()]
+    assert session["start_chunk"] == 0 and session["backend"] == jax.default_backend()
+    assert session["packages"]["jax"] == jax.__version__
+    assert session["devices"] == [str(d) for d in jax.devices()]
     assert json.loads((out / "final.json").read_text()) == res.final
     records = records_of(out)
     assert [r["chunk"] for r in records] == [1, 2, 3, 4]
@@ -89,6 +93,11 @@ def test_the_cli_gives_the_same_run(result, tmp_path):
     assert main(["train", *TINY_ARGS, "--checkpoint-every", "3", "--out", str(cli_out)]) == 0
     final = json.loads((cli_out / "final.json").read_text())
     assert without_timing(final) == without_timing(res.final)
+    # the same config and seed on the same machine: bit-identical metrics
+    untimed = lambda records: [
+        {k: v for k, v in r.items() if k != "train_seconds"} for r in records
+    ]
+    assert untimed(records_of(cli_out)) == untimed(records_of(out))
     saved = json.loads((cli_out / "config.json").read_text())
     assert saved == {**json.loads((out / "config.json").read_text()), "out": str(cli_out)}
 

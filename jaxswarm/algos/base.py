@@ -17,12 +17,18 @@ import chex
 import jax
 
 
-def check_config(name: str, checks: list[tuple[bool, str]]) -> None:
-    """Raises ValueError "<name>: <message>" for the first failed (ok, message) check; the
-    `__post_init__` validation of every config dataclass."""
+def check_config(config: Any, section: str, checks: list[tuple[bool, str]]) -> None:
+    """Raises ValueError "<section>.<field> <rule>, got <value>" for the first failed
+    (ok, "<field> <rule>") check of `config`: the `__post_init__` validation of every config
+    dataclass. A check's field may be dotted ("replay.buffer_size" in `TrainConfig`); the
+    top-level `TrainConfig` passes section "" (its fields are flags of their own)."""
     for ok, message in checks:
         if not ok:
-            raise ValueError(f"{name}: {message}")
+            field = message.split()[0]
+            value = config
+            for name in field.split("."):
+                value = getattr(value, name)
+            raise ValueError(f"{section + '.' if section else ''}{message}, got {value!r}")
 
 
 class AlgorithmConfig:

@@ -64,10 +64,11 @@ class COMAConfig(onpolicy.OnPolicyConfig):
     def __post_init__(self):
         checks = [
             (0.0 < self.tau <= 1.0, "tau must be in (0, 1]"),
-            (self.actor_lr > 0 and self.critic_lr > 0, "learning rates must be > 0"),
+            (self.actor_lr > 0, "actor_lr must be > 0"),
+            (self.critic_lr > 0, "critic_lr must be > 0"),
             (0.0 <= self.epsilon < 1.0, "epsilon must be in [0, 1)"),
         ]
-        check_config("coma", checks + self.shared_checks())
+        check_config(self, "coma", checks + self.shared_checks())
 
     def build(self, obs_dim: int, state_dim: int, team_size: int) -> Algorithm:
         return make_coma(self, obs_dim, state_dim, team_size)

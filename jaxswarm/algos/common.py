@@ -66,14 +66,16 @@ class ActorCriticConfig(AlgorithmConfig):
         return [
             (0.0 <= self.gamma < 1.0, "gamma must be in [0, 1)"),
             (0.0 < self.tau <= 1.0, "tau must be in (0, 1]"),
-            (self.actor_lr > 0 and self.critic_lr > 0, "learning rates must be > 0"),
+            (self.actor_lr > 0, "actor_lr must be > 0"),
+            (self.critic_lr > 0, "critic_lr must be > 0"),
             (self.grad_clip > 0, "grad_clip must be > 0"),
             (min(self.actor_hidden, default=0) >= 1, "actor_hidden must be positive widths"),
             (min(self.critic_hidden, default=0) >= 1, "critic_hidden must be positive widths"),
             (self.action_l2 >= 0, "action_l2 must be >= 0"),
             (self.num_critics in (1, 2), "num_critics must be 1 or 2"),
             (self.target_noise >= 0, "target_noise must be >= 0"),
-            (self.sigma_start >= 0 and self.sigma_end >= 0, "sigma_start/end must be >= 0"),
+            (self.sigma_start >= 0, "sigma_start must be >= 0"),
+            (self.sigma_end >= 0, "sigma_end must be >= 0"),
         ]
 
     def sigma(self, progress: chex.Array) -> chex.Array:

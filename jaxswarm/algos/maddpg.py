@@ -34,7 +34,7 @@ class MADDPGConfig(common.ActorCriticConfig):
     critic reads the global state, so `egocentric` concerns the actor only)."""
 
     def __post_init__(self):
-        check_config("maddpg", self.shared_checks())
+        check_config(self, "maddpg", self.shared_checks())
 
     def build(self, obs_dim: int, state_dim: int, team_size: int) -> Algorithm:
         return make_maddpg(self, obs_dim, state_dim, team_size)

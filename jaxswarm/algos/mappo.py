@@ -74,7 +74,7 @@ class MAPPOConfig(onpolicy.OnPolicyConfig):
             (self.value_coef >= 0, "value_coef must be >= 0"),
             (self.action_l2 >= 0, "action_l2 must be >= 0"),
         ]
-        check_config("mappo", checks + self.shared_checks())
+        check_config(self, "mappo", checks + self.shared_checks())
 
     def build(self, obs_dim: int, state_dim: int, team_size: int) -> Algorithm:
         return make_mappo(self, obs_dim, state_dim, team_size)

@@ -34,7 +34,7 @@ class MFACConfig(common.ActorCriticConfig):
     critic reads `body_frame(o)` with `egocentric`)."""
 
     def __post_init__(self):
-        check_config("mfac", self.shared_checks())
+        check_config(self, "mfac", self.shared_checks())
 
     def build(self, obs_dim: int, state_dim: int, team_size: int) -> Algorithm:
         return make_mfac(self, obs_dim, state_dim, team_size)

@@ -41,7 +41,7 @@ class MFQConfig(discrete.ValueConfig):
 
     def __post_init__(self):
         checks = [(self.temperature > 0, "temperature must be > 0")]
-        check_config("mfq", checks + self.shared_checks())
+        check_config(self, "mfq", checks + self.shared_checks())
 
     def build(self, obs_dim: int, state_dim: int, team_size: int) -> Algorithm:
         return make_mfq(self, obs_dim, state_dim, team_size)

@@ -52,14 +52,16 @@ class QMIXConfig(discrete.ValueConfig):
 
     def __post_init__(self):
         checks = [
-            (self.mixer_embed >= 1 and self.hyper_hidden >= 1, "mixer widths must be >= 1"),
+            (self.mixer_embed >= 1, "mixer_embed must be >= 1"),
+            (self.hyper_hidden >= 1, "hyper_hidden must be >= 1"),
+            (0.0 <= self.epsilon_end <= 1.0, "epsilon_end must be in [0, 1]"),
             (
-                0.0 <= self.epsilon_end <= self.epsilon_start <= 1.0,
-                "epsilon must satisfy 0 <= epsilon_end <= epsilon_start <= 1",
+                self.epsilon_end <= self.epsilon_start <= 1.0,
+                "epsilon_start must be in [epsilon_end, 1]",
             ),
             (0.0 < self.epsilon_anneal <= 1.0, "epsilon_anneal must be in (0, 1]"),
         ]
-        check_config("qmix", checks + self.shared_checks())
+        check_config(self, "qmix", checks + self.shared_checks())
 
     def build(self, obs_dim: int, state_dim: int, team_size: int) -> Algorithm:
         return make_qmix(self, obs_dim, state_dim, team_size)

@@ -77,7 +77,7 @@ class SMFMARLConfig(common.ActorCriticConfig):
             (self.embed_dim >= 1, "embed_dim must be >= 1"),
             *self.shared_checks(),
         ]
-        check_config("smfmarl", checks)
+        check_config(self, "smfmarl", checks)
 
     def build(self, obs_dim: int, state_dim: int, team_size: int) -> Algorithm:
         return make_smfmarl(self, obs_dim, state_dim, team_size)

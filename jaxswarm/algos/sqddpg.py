@@ -46,7 +46,7 @@ class SQDDPGConfig(common.ActorCriticConfig):
 
     def __post_init__(self):
         checks = [(self.num_coalitions >= 1, "num_coalitions must be >= 1")]
-        check_config("sqddpg", checks + self.shared_checks())
+        check_config(self, "sqddpg", checks + self.shared_checks())
 
     def build(self, obs_dim: int, state_dim: int, team_size: int) -> Algorithm:
         return make_sqddpg(self, obs_dim, state_dim, team_size)

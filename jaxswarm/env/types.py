@@ -105,17 +105,27 @@ def validate_params(params: EnvParams) -> EnvParams:
     if not isinstance(params.substeps, int) or params.substeps < 1:
         raise ValueError(f"EnvParams.substeps must be a positive int, got {params.substeps!r}")
     v = {name: jnp.asarray(value, jnp.float32) for name, value in values.items()}
-    checks = [
+    checks = [  # (ok, the rule, the fields it reads)
         (
             (v["speed_min"] <= v["speed_init"]) & (v["speed_init"] <= v["speed_max"]),
             "speed_min <= speed_init <= speed_max",
+            ("speed_min", "speed_init", "speed_max"),
         ),
-        (v["catch_range"] < v["radar_range"], "catch_range < radar_range"),
-        ((v["catch_angle"] > 0) & (v["catch_angle"] <= math.pi), "0 < catch_angle <= pi"),
-        (v["roll_max"] < math.pi / 2, "roll_max < pi/2"),
-        (v["spawn_scatter"] <= 1, "spawn_scatter <= 1"),
+        (
+            v["catch_range"] < v["radar_range"],
+            "catch_range < radar_range",
+            ("catch_range", "radar_range"),
+        ),
+        (
+            (v["catch_angle"] > 0) & (v["catch_angle"] <= math.pi),
+            "0 < catch_angle <= pi",
+            ("catch_angle",),
+        ),
+        (v["roll_max"] < math.pi / 2, "roll_max < pi/2", ("roll_max",)),
+        (v["spawn_scatter"] <= 1, "spawn_scatter <= 1", ("spawn_scatter",)),
     ]
-    for ok, rule in checks:
+    for ok, rule, names in checks:
         if not bool(jnp.all(ok)):
-            raise ValueError(f"EnvParams violates {rule}")
+            got = ", ".join(f"{name} {values[name]}" for name in names)
+            raise ValueError(f"EnvParams violates {rule}: got {got}")
     return params
