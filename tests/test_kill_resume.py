@@ -23,12 +23,11 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 ARGS = [*TINY_ARGS, "--checkpoint-every", "2"]
 
 
-def train(out, moment=None, resume=True):
+def train(out, moment, resume=True):
     """`jaxswarm train` in a new process, killed at `moment` (tests/killed_run.py)."""
-    command = ["tests.killed_run", moment] if moment else ["jaxswarm", "train"]
     extra = ["--resume"] if resume else []
     return subprocess.run(
-        [sys.executable, "-m", *command, *ARGS, "--out", str(out), *extra],
+        [sys.executable, "-m", "tests.killed_run", moment, *ARGS, "--out", str(out), *extra],
         cwd=ROOT,
         capture_output=True,
         text=True,
@@ -38,10 +37,6 @@ def train(out, moment=None, resume=True):
 
 def killed(proc):
     return proc.returncode == -signal.SIGKILL
-
-
-def header(proc):
-    return proc.stdout.splitlines()[0]
 
 
 def records(out):
@@ -79,18 +74,19 @@ def test_a_run_killed_three_times_resumes_to_the_uninterrupted_result(tmp_path):
 
     proc = train(out, "final")
     assert killed(proc), proc.stderr
-    assert header(proc).endswith("resuming after chunk 2")  # not from the half-written 4
+    assert proc.stdout.splitlines()[0].endswith("resuming after chunk 2")  # not the cut-off 4
     assert sorted(os.listdir(out / "checkpoints")) == ["2", "4"]
     assert not (out / "final.json").exists()
 
-    proc = train(out)
-    assert proc.returncode == 0, proc.stderr
-    assert header(proc).endswith("resuming after chunk 4")
+    # the last resume in this process: it reuses the programs the uninterrupted run compiled
+    resumed = jaxswarm.run(tiny_config(out=str(out), checkpoint_every=2, resume=True), False)
+    assert resumed.final["env_steps"] == reference.final["env_steps"]
     assert final(out) == final(whole)
     assert records(out) == records(whole)
     assert [r["chunk"] for r in records(out)] == [1, 2, 3, 4]
     sessions = [json.loads(line) for line in (out / "sessions.jsonl").read_text().splitlines()]
     assert [s["start_chunk"] for s in sessions[2:]] == [2, 4] and len(sessions) == 4
+    assert sessions[0]["argv"][1] == "chunk:3"  # each session's command line
     step, state = last_state(out, reference.state)
     step_whole, state_whole = last_state(whole, reference.state)
     assert step == step_whole == 4
