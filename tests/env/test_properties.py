@@ -231,3 +231,48 @@ def test_validate_params_rejects_bad_values(bad, match):
 def test_env_rejects_bad_sizes(kwargs):
     with pytest.raises(ValueError, match="PursuitEvasion"):
         PursuitEvasion(**kwargs)
+
+
+SIZES = {"1v1": PursuitEvasion(1, 1), "1v30": PursuitEvasion(1, 30), "3v3": ENV}
+
+
+@st.composite
+def extreme_params(draw):
+    """Valid but extreme params: no speed range, tiny or huge time steps and ranges, a full
+    half-plane catch cone, roll near its limit, no noise or much, a small arena."""
+    speed = draw(st.sampled_from([(20.0, 20.0, 20.0), (1e-3, 1e-3, 1e-3), (1.0, 1.0, 300.0)]))
+    catch = draw(st.sampled_from([1e-3, 100.0, 399.0]))
+    p = EnvParams(
+        speed_min=speed[0], speed_init=speed[1], speed_max=speed[2],
+        dt=draw(st.sampled_from([1e-3, 0.5, 10.0])),
+        radar_range=catch * draw(st.sampled_from([1.0001, 4.0])),
+        catch_range=catch,
+        catch_angle=draw(st.sampled_from([1e-3, np.pi / 6, np.pi])),
+        roll_max=draw(st.sampled_from([1e-3, np.pi / 6, 1.5])),
+        noise_pos_std=draw(st.sampled_from([0.0, 50.0])),
+        noise_heading_std=draw(st.sampled_from([0.0, 1.0])),
+        arena_half_size=draw(st.sampled_from([10.0, 1000.0])),
+        spawn_scatter=draw(st.sampled_from([0.0, 1.0])),
+        catch_threshold=draw(st.sampled_from([ALWAYS, 0.8, NEVER])),
+    )  # fmt: skip
+    return validate_params(p)
+
+
+@SETTINGS
+@given(size=st.sampled_from(sorted(SIZES)), p=extreme_params(), seed=st.integers(0, 2**31))
+def test_extreme_params_and_team_sizes_stay_finite(size, p, seed):
+    """1v1, 1v30 and 3v3 under extreme valid params: ten steps of random actions from a reset
+    give finite observations, rewards and states, speeds within their (possibly empty) range."""
+    env = SIZES[size]
+    key = jax.random.key(seed)
+    obs, s = jitted(env, "reset")(key, p)
+    step = jitted(env, "step")
+    for t in range(10):
+        a = jax.random.uniform(jax.random.fold_in(key, t), (env.n_agents, 2), minval=-1, maxval=1)
+        obs, s, reward, done, info = step(jax.random.fold_in(key, 100 + t), s, a, p)
+        for x in (obs, s.pos, s.heading, s.speed, s.roll, reward):
+            assert bool(jnp.all(jnp.isfinite(x))), (t, x)
+        tol = 1e-3 * max(1.0, p.speed_max)
+        assert bool(jnp.all((s.speed >= p.speed_min - tol) & (s.speed <= p.speed_max + tol)))
+        if bool(done):
+            break
