@@ -35,27 +35,55 @@ def matches(
 
 
 def _play(env, params, first, rivals, rival_keys, num_episodes):
+    counts = _play_pairs(
+        env, params, [(first, r) for r in rivals.values()], rival_keys, num_episodes
+    )
+    return dict(zip(rivals, counts))
+
+
+def _play_pairs(env, params, pairings, pairing_keys, num_episodes) -> list[dict]:
+    """Match counts from the first policy's side of each (first, second) pairing, the pairing
+    with its key, all in one batched rollout."""
     if num_episodes < 2 or num_episodes % 2:
         raise ValueError(f"match: num_episodes must be even and >= 2, got {num_episodes}")
     half = num_episodes // 2
     pairs, keys = [], []
-    for rival, k in zip(rivals.values(), rival_keys):
+    for (first, second), k in zip(pairings, pairing_keys):
         key_red, key_blue = jax.random.split(k)
-        pairs += [(first, rival), (rival, first)]  # first is team 0, then team 1
+        pairs += [(first, second), (second, first)]  # first is team 0, then team 1
         keys += [jax.random.split(key_red, half), jax.random.split(key_blue, half)]
     winners, _ = play_episodes(env, params, pairs, jnp.stack(keys))
-    out = {}
-    for r, name in enumerate(rivals):
+    out = []
+    for r in range(len(pairings)):
         as_red, as_blue = winners[2 * r], winners[2 * r + 1]
         wins = jnp.sum(as_red == 0) + jnp.sum(as_blue == 1)
         losses = jnp.sum(as_red == 1) + jnp.sum(as_blue == 0)
-        out[name] = {
-            "wins": wins,
-            "losses": losses,
-            "draws": num_episodes - wins - losses,
-            "win_rate": wins / num_episodes,
-        }
+        out.append(
+            {
+                "wins": wins,
+                "losses": losses,
+                "draws": num_episodes - wins - losses,
+                "win_rate": wins / num_episodes,
+            }
+        )
     return out
+
+
+def round_robin(
+    env: PursuitEvasion,
+    params: EnvParams,
+    entrants: dict[str, PolicyPair],
+    key: chex.PRNGKey,
+    num_episodes: int,
+) -> dict[tuple[str, str], dict[str, chex.Array]]:
+    """Every entrant against every other, `num_episodes` episodes a pairing (half a side), all
+    pairings in one batched rollout. Returns the counts of each pairing (a, b), a before b in
+    `entrants`' order, from a's side (b's wins are a's losses)."""
+    names = list(entrants)
+    pairings = [(a, b) for i, a in enumerate(names) for b in names[i + 1 :]]
+    keys = jax.random.split(key, len(pairings))
+    policies = [(entrants[a], entrants[b]) for a, b in pairings]
+    return dict(zip(pairings, _play_pairs(env, params, policies, keys, num_episodes)))
 
 
 def match(

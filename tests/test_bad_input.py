@@ -149,7 +149,26 @@ CLI = [
         2,
     ),
     ("render --n-red 0", "jaxswarm render: error: --n-red must be >= 1, got 0", 2),
-    ("fly", "jaxswarm: error: unknown command 'fly'; choose from ['render', 'train']", 2),
+    (
+        "tournament",
+        "jaxswarm tournament: error: give at least one run directory",
+        2,
+    ),
+    (
+        "tournament EMPTY",
+        "jaxswarm tournament: error: EMPTY is not a training run (no config.json)",
+        2,
+    ),
+    (
+        "tournament RUN --episodes 5",
+        "jaxswarm tournament: error: --episodes must be even and >= 2, got 5",
+        2,
+    ),
+    (
+        "fly",
+        "jaxswarm: error: unknown command 'fly'; choose from ['render', 'tournament', 'train']",
+        2,
+    ),
 ]
 
 

@@ -1,0 +1,239 @@
+"""`jaxswarm tournament RUN_DIR...`: every trained policy against every other and against the
+reference policies, as the paper's 200-episode head-to-head (Fig. 3), with intervals.
+
+    jaxswarm tournament runs/smfmarl-seed0 runs/qmix-seed0 runs/maddpg-seed0 --episodes 200
+
+Each run directory's output policy (`jaxswarm.load_policy`, any algorithm, discrete or
+continuous) and each reference policy is an entrant; every pairing plays `episodes` episodes,
+half with each entrant as red, all pairings in one batched rollout. The runs must share the
+game (team size, observation slots, episode length). Writes to `out`:
+
+- `tournament.csv`: one row per ordered pairing (first, second, episodes, wins, losses,
+  draws, win_rate and its 95% Wilson interval), from the first's side;
+- `tournament.md`: the matrix of the row's win rate against the column, W / L / D and the
+  interval;
+- `tournament.json`: the config and the rows;
+- `tournament.png`: that matrix as a heatmap, and the first entrant's wins, draws and losses
+  against each other entrant as bars (the paper's Fig. 3).
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import json
+import os
+from typing import Any
+
+import tyro
+
+from jaxswarm.policies import REFERENCE_POLICIES
+
+GAME = ("team_size", "n_obs", "n_obs_allies", "max_steps")  # EnvConfig fields a game is
+
+
+@dataclasses.dataclass(frozen=True)
+class TournamentConfig:
+    """Play every trained run's output policy against every other and the reference policies."""
+
+    runs: tyro.conf.Positional[tuple[str, ...]] = ()
+    """run directories of `jaxswarm train` (at least one)."""
+    episodes: int = 200
+    """episodes per pairing (even: half with each side as red)."""
+    references: tuple[str, ...] = ("random", "pursuit")
+    """reference policies that also enter (random, pursuit, evade; none: --references)."""
+    seed: int = 0
+    out: str = "runs/tournament"
+    """directory for tournament.csv, tournament.md and tournament.png."""
+
+    def __post_init__(self):
+        if not self.runs:
+            raise ValueError("give at least one run directory")
+        if self.episodes < 2 or self.episodes % 2:
+            raise ValueError(f"--episodes must be even and >= 2, got {self.episodes}")
+        for name in self.references:
+            if name not in REFERENCE_POLICIES:
+                raise ValueError(
+                    f"--references {name!r} is not a policy; choose from "
+                    f"{sorted(REFERENCE_POLICIES)}"
+                )
+        if len(self.runs) + len(self.references) < 2:
+            raise ValueError("a tournament needs two entrants: add a run or a reference policy")
+        for run in self.runs:
+            if not os.path.exists(os.path.join(run, "config.json")):
+                raise ValueError(f"{run} is not a training run (no config.json)")
+
+
+def entrant_names(runs: tuple[str, ...]) -> list[str]:
+    """Each run's directory name, with its parents' until the names are distinct."""
+    parts = [os.path.normpath(os.path.abspath(run)).split(os.sep) for run in runs]
+    depth = 1
+    while True:
+        names = ["/".join(p[-depth:]) for p in parts]
+        if len(set(names)) == len(names) or depth >= max(len(p) for p in parts):
+            return names
+        depth += 1
+
+
+def load_entrants(cfg: TournamentConfig) -> tuple[Any, Any, dict]:
+    """(env, env params, {name: (policy_fn, params)}) of the runs and the reference policies;
+    ValueError naming the first run whose game differs from the first run's."""
+    from jaxswarm.checkpoint import load_policy
+    from jaxswarm.config import config_from_dict
+    from jaxswarm.env import PursuitEvasion
+    from jaxswarm.train import env_params
+
+    configs = []
+    for run in cfg.runs:
+        with open(os.path.join(run, "config.json")) as f:
+            configs.append(config_from_dict(json.load(f)))
+    first = configs[0].env
+    for run, config in zip(cfg.runs[1:], configs[1:]):
+        for field in GAME:
+            if getattr(config.env, field) != getattr(first, field):
+                raise ValueError(
+                    f"{run} plays another game: env.{field} {getattr(config.env, field)}, "
+                    f"{cfg.runs[0]} has {getattr(first, field)}"
+                )
+    env = PursuitEvasion(first.team_size, first.team_size, first.n_obs, first.n_obs_allies)
+    entrants = {name: load_policy(run) for name, run in zip(entrant_names(cfg.runs), cfg.runs)}
+    entrants.update({name: (REFERENCE_POLICIES[name], None) for name in cfg.references})
+    return env, env_params(configs[0], env), entrants
+
+
+def results_table(counts: dict, names: list[str], episodes: int) -> list[dict]:
+    """One row per ordered pairing (a, b), a != b, from a's side, with the Wilson interval."""
+    from jaxswarm.evaluate import wilson_interval
+
+    rows = []
+    for a in names:
+        for b in names:
+            if a == b:
+                continue
+            c = counts[(a, b)] if (a, b) in counts else counts[(b, a)]
+            wins, losses = (
+                (c["wins"], c["losses"]) if (a, b) in counts else (c["losses"], c["wins"])
+            )
+            wins, losses = int(wins), int(losses)
+            low, high = wilson_interval(wins, episodes)
+            rows.append({
+                "first": a, "second": b, "episodes": episodes, "wins": wins, "losses": losses,
+                "draws": episodes - wins - losses, "win_rate": wins / episodes,
+                "win_rate_low": low, "win_rate_high": high,
+            })  # fmt: skip
+    return rows
+
+
+def markdown(rows: list[dict], names: list[str]) -> str:
+    cell = {(r["first"], r["second"]): r for r in rows}
+    lines = [
+        "Win rate of the row's entrant against the column's: W / L / D of "
+        f"{rows[0]['episodes']} episodes (half as red), 95% Wilson interval.",
+        "",
+        "| | " + " | ".join(names) + " |",
+        "|---" * (len(names) + 1) + "|",
+    ]
+    for a in names:
+        cells = []
+        for b in names:
+            if a == b:
+                cells.append("—")
+                continue
+            r = cell[(a, b)]
+            cells.append(
+                f"{r['win_rate']:.3f} ({r['wins']} / {r['losses']} / {r['draws']}; "
+                f"{r['win_rate_low']:.2f}–{r['win_rate_high']:.2f})"
+            )
+        lines.append(f"| {a} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def plot(rows: list[dict], names: list[str], path: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    n = len(names)
+    rate = np.full((n, n), np.nan)
+    for r in rows:
+        rate[names.index(r["first"]), names.index(r["second"])] = r["win_rate"]
+    fig, (left, right) = plt.subplots(1, 2, figsize=(5 + 1.1 * n, 0.6 * n + 3))
+    image = left.imshow(rate, vmin=0, vmax=1, cmap="RdBu")
+    for i in range(n):
+        for j in range(n):
+            if i != j:
+                shade = "white" if abs(rate[i, j] - 0.5) > 0.3 else "black"
+                left.text(j, i, f"{rate[i, j]:.2f}", ha="center", va="center", color=shade)
+    left.set_xticks(range(n), names, rotation=45, ha="right")
+    left.set_yticks(range(n), names)
+    left.set_xlabel("opponent")
+    left.set_ylabel("entrant")
+    left.set_title("win rate of the row against the column")
+    fig.colorbar(image, ax=left, fraction=0.046, label="win rate")
+    first = [r for r in rows if r["first"] == names[0]]
+    y = np.arange(len(first))
+    episodes = first[0]["episodes"]
+    won = np.array([r["wins"] for r in first]) / episodes
+    drawn = np.array([r["draws"] for r in first]) / episodes
+    lost = np.array([r["losses"] for r in first]) / episodes
+    right.barh(y, won, color="tab:blue", label="won")
+    right.barh(y, drawn, left=won, color="tab:gray", label="drawn")
+    right.barh(y, lost, left=won + drawn, color="tab:red", label="lost")
+    low = won - np.array([r["win_rate_low"] for r in first])
+    high = np.array([r["win_rate_high"] for r in first]) - won
+    right.errorbar(won, y, xerr=[low, high], fmt="none", ecolor="black", capsize=3)
+    right.set_yticks(y, [r["second"] for r in first])
+    right.set_xlim(0, 1)
+    right.set_xlabel(f"share of the {episodes} episodes (whiskers: 95% interval)")
+    right.set_title(f"{names[0]} against each opponent")
+    right.legend(loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=3, fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def tournament(cfg: TournamentConfig) -> list[dict]:
+    """Plays the tournament of `cfg`, writes its files and returns its rows."""
+    import jax
+
+    from jaxswarm.evaluate import round_robin
+    from jaxswarm.runner import write_json
+
+    env, params, entrants = load_entrants(cfg)
+    names = list(entrants)
+    pairings = len(names) * (len(names) - 1) // 2
+    print(f"{len(names)} entrants, {pairings} pairings of {cfg.episodes} episodes: {names}")
+    fns = {name: fn for name, (fn, _) in entrants.items()}
+
+    @jax.jit
+    def play(trees, key):  # the policies' params are arguments, not constants of the program
+        pairs = {name: (fns[name], trees[name]) for name in names}
+        return round_robin(env, params, pairs, key, cfg.episodes)
+
+    trees = {name: tree for name, (_, tree) in entrants.items()}
+    counts = jax.device_get(play(trees, jax.random.key(cfg.seed)))
+    rows = results_table(counts, names, cfg.episodes)
+    os.makedirs(cfg.out, exist_ok=True)
+    table = io.StringIO()
+    writer = csv.DictWriter(table, fieldnames=list(rows[0]))
+    writer.writeheader()
+    writer.writerows(rows)
+    _write(os.path.join(cfg.out, "tournament.csv"), table.getvalue())
+    _write(os.path.join(cfg.out, "tournament.md"), markdown(rows, names))
+    write_json(
+        os.path.join(cfg.out, "tournament.json"), {"config": dataclasses.asdict(cfg), "rows": rows}
+    )
+    plot(rows, names, os.path.join(cfg.out, "tournament.png"))
+    print(markdown(rows, names))
+    print(f"-> {cfg.out}/tournament.csv, tournament.md, tournament.json, tournament.png")
+    return rows
+
+
+def _write(path: str, text: str) -> None:
+    """Writes a text file atomically."""
+    with open(path + ".tmp", "w") as f:
+        f.write(text)
+    os.replace(path + ".tmp", path)

@@ -1,0 +1,89 @@
+"""`jaxswarm tournament`: runs of a continuous and a discrete algorithm and the reference
+policies, every pairing played as `evaluate.match` plays it, its tables and chart."""
+
+import csv
+import json
+
+import jax
+import jax.numpy as jnp
+import pytest
+
+from jaxswarm.checkpoint import Checkpointer
+from jaxswarm.cli import main
+from jaxswarm.config import config_to_dict
+from jaxswarm.evaluate import match
+from jaxswarm.runner import write_json
+from jaxswarm.tournament import TournamentConfig, entrant_names, load_entrants
+from tests.helpers import tiny_config
+
+EPISODES = 4
+
+
+def make_run(path, algo, **changes):
+    """A run directory as `jaxswarm train` leaves it, with an untrained policy: config.json and a
+    checkpoint whose "policy" item is the algorithm's initial policy (one seed)."""
+    from jaxswarm.train import make_train
+
+    config = tiny_config(algo=algo, out=str(path), **changes)
+    saved = config_to_dict(config)
+    saved.pop("resume")
+    path.mkdir(parents=True)
+    write_json(str(path / "config.json"), saved)
+    algo = make_train(config).algo
+    policy = jax.vmap(lambda k: algo.policy_params(algo.init(k)))(jax.random.key(7)[None])
+    ckpt = Checkpointer(str(path))
+    ckpt.save(1, {"step": jnp.zeros(1)}, policy)
+    ckpt.wait()
+    ckpt.close()
+    return str(path)
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    root = tmp_path_factory.mktemp("runs")
+    return [make_run(root / "a" / "smfmarl", "smfmarl"), make_run(root / "b" / "qmix", "qmix")]
+
+
+def test_every_pairing_is_played_as_a_match_and_written(runs, tmp_path, capsys):
+    out = tmp_path / "tournament"
+    args = ["tournament", *runs, "--episodes", str(EPISODES), "--seed", "3", "--out", str(out)]
+    assert main(args) == 0
+    names = ["smfmarl", "qmix", "random", "pursuit"]
+    with open(out / "tournament.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [(r["first"], r["second"]) for r in rows] == [
+        (a, b) for a in names for b in names if a != b
+    ]
+    cell = {(r["first"], r["second"]): r for r in rows}
+    for (a, b), r in cell.items():
+        wins, losses, draws = int(r["wins"]), int(r["losses"]), int(r["draws"])
+        assert wins + losses + draws == EPISODES
+        assert (wins, losses) == (int(cell[(b, a)]["losses"]), int(cell[(b, a)]["wins"]))
+        assert float(r["win_rate_low"]) <= float(r["win_rate"]) <= float(r["win_rate_high"])
+    # pairing k of the round robin is `evaluate.match` with the k-th key
+    env, params, entrants = load_entrants(TournamentConfig(runs=tuple(runs)))
+    keys = jax.random.split(jax.random.key(3), 6)
+    pairings = [(a, b) for i, a in enumerate(names) for b in names[i + 1 :]]
+    for k in (0, 1, 5):  # SMFMARL against QMIX, against random; random against pursuit
+        a, b = pairings[k]
+        counts = match(env, params, entrants[a], entrants[b], keys[k], EPISODES)
+        assert int(counts["wins"]) == int(cell[(a, b)]["wins"])
+        assert int(counts["losses"]) == int(cell[(a, b)]["losses"])
+    table = (out / "tournament.md").read_text()
+    assert "| smfmarl | — |" in table and all(f"| {n} |" in table for n in names)
+    assert json.loads((out / "tournament.json").read_text())["config"]["episodes"] == EPISODES
+    assert (out / "tournament.png").stat().st_size > 10_000
+
+
+def test_runs_of_another_game_are_refused(runs, tmp_path, capsys):
+    other = make_run(tmp_path / "big", "smfmarl", **{"env.team_size": 3})
+    assert main(["tournament", runs[0], other, "--out", str(tmp_path / "t")]) == 2
+    assert capsys.readouterr().err.splitlines() == [
+        f"jaxswarm tournament: error: {other} plays another game: env.team_size 3, {runs[0]} has 2"
+    ]
+    assert not (tmp_path / "t").exists()
+
+
+def test_entrants_are_named_by_their_directories_until_distinct():
+    assert entrant_names(("x/a/run", "x/b/qmix")) == ["run", "qmix"]
+    assert entrant_names(("x/a/seed0", "x/b/seed0")) == ["a/seed0", "b/seed0"]
