@@ -15,6 +15,7 @@ the ratio of team sizes, says whether an algorithm's cost grows faster than line
     python experiments/bench_scaling.py                          # every algorithm, 5 15 50 100
     python experiments/bench_scaling.py --algos smfmarl maddpg --out docs/bench_scaling.json \
         --plot docs/bench_scaling.png
+    python experiments/bench_scaling.py --replot docs/bench_scaling.json   # its plot, again
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ import jax.numpy as jnp
 import tyro
 
 from jaxswarm.algos import TeamBatch
+from jaxswarm.algos.onpolicy import OnPolicyConfig
 from jaxswarm.config import ALGORITHMS, TrainConfig
 from jaxswarm.env import GLOBAL_DIM, PursuitEvasion
 
@@ -43,6 +45,7 @@ class Args:
     repeats: int = 5
     out: str | None = None  # optional JSON file for the figures
     plot: str | None = None  # optional PNG of update time against team size
+    replot: str | None = None  # plot every algorithm of this saved JSON instead of measuring
 
 
 def random_batch(key, lead: tuple[int, ...], n: int, obs_dim: int, state_dim: int) -> TeamBatch:
@@ -97,6 +100,11 @@ def measure(name: str, n: int, repeats: int) -> dict:
 
 
 def main(args: Args) -> dict:
+    if args.replot:
+        with open(args.replot) as f:
+            results = json.load(f)["results"]
+        plot(results, args.plot or args.replot.removesuffix(".json") + ".png")
+        return results
     print(f"devices: {jax.devices()}; {platform.processor() or platform.machine()}")
     config = TrainConfig()
     phase = config.collect.rollout_len * config.collect.num_envs
@@ -128,22 +136,26 @@ def main(args: Args) -> dict:
         with open(args.out, "w") as f:
             json.dump({"args": dataclasses.asdict(args), "results": results}, f, indent=2)
     if args.plot:
-        plot(results, args, args.plot)
+        plot(results, args.plot)
     return results
 
 
-def plot(results: dict, args: Args, path: str) -> None:
+def plot(results: dict, path: str) -> None:
+    """Update time against team size, one line per algorithm (on policy dashed: one phase)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6, 4))
-    for name in args.algos:
-        ax.plot(args.sizes, [results[name][n]["ms_per_update"] for n in args.sizes], "o-")
-        ax.annotate(name, (args.sizes[-1], results[name][args.sizes[-1]]["ms_per_update"]))
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for name, by_size in results.items():
+        sizes = sorted(int(n) for n in by_size if str(n).isdigit())
+        ms = [by_size[n if n in by_size else str(n)]["ms_per_update"] for n in sizes]
+        on_policy = issubclass(ALGORITHMS[VARIANTS.get(name, (name,))[0]], OnPolicyConfig)
+        ax.plot(sizes, ms, "o--" if on_policy else "o-", label=name)
     ax.set(xscale="log", yscale="log", xlabel="UAVs a side", ylabel="ms per update")
-    ax.set_title("one update (off policy: one step; on policy: one phase's epochs)")
+    ax.set_title("one update (solid, off policy: one step; dashed, on policy: one phase)")
+    ax.legend(fontsize=8, ncol=2)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
 
