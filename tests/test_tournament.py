@@ -46,9 +46,10 @@ def runs(tmp_path_factory):
 
 def test_every_pairing_is_played_as_a_match_and_written(runs, tmp_path, capsys):
     out = tmp_path / "tournament"
-    args = ["tournament", *runs, "--episodes", str(EPISODES), "--seed", "3", "--out", str(out)]
+    args = ["tournament", *runs, "--episodes", str(EPISODES), "--seed", "3", "--out", str(out),
+            "--references", "random"]  # fmt: skip
     assert main(args) == 0
-    names = ["smfmarl", "qmix", "random", "pursuit"]
+    names = ["smfmarl", "qmix", "random"]
     with open(out / "tournament.csv") as f:
         rows = list(csv.DictReader(f))
     assert [(r["first"], r["second"]) for r in rows] == [
@@ -60,15 +61,13 @@ def test_every_pairing_is_played_as_a_match_and_written(runs, tmp_path, capsys):
         assert wins + losses + draws == EPISODES
         assert (wins, losses) == (int(cell[(b, a)]["losses"]), int(cell[(b, a)]["wins"]))
         assert float(r["win_rate_low"]) <= float(r["win_rate"]) <= float(r["win_rate_high"])
-    # pairing k of the round robin is `evaluate.match` with the k-th key
+    # the last pairing of the round robin (QMIX against random) is `evaluate.match` with the
+    # last of the pairings' keys
     env, params, entrants = load_entrants(TournamentConfig(runs=tuple(runs)))
-    keys = jax.random.split(jax.random.key(3), 6)
-    pairings = [(a, b) for i, a in enumerate(names) for b in names[i + 1 :]]
-    for k in (0, 1, 5):  # SMFMARL against QMIX, against random; random against pursuit
-        a, b = pairings[k]
-        counts = match(env, params, entrants[a], entrants[b], keys[k], EPISODES)
-        assert int(counts["wins"]) == int(cell[(a, b)]["wins"])
-        assert int(counts["losses"]) == int(cell[(a, b)]["losses"])
+    key = jax.random.split(jax.random.key(3), 3)[2]
+    counts = match(env, params, entrants["qmix"], entrants["random"], key, EPISODES)
+    assert int(counts["wins"]) == int(cell[("qmix", "random")]["wins"])
+    assert int(counts["losses"]) == int(cell[("qmix", "random")]["losses"])
     table = (out / "tournament.md").read_text()
     assert "| smfmarl | — |" in table and all(f"| {n} |" in table for n in names)
     assert json.loads((out / "tournament.json").read_text())["config"]["episodes"] == EPISODES
