@@ -193,8 +193,8 @@ def usage_error(panel: str) -> str:
     sections = [section for section in sections if section]
     if sections and len(sections[0]) == 1:  # the title above a rule (no frame drawn)
         sections = sections[1:]
-    else:  # the title in the frame's top edge, the message below it
-        sections[0] = sections[0][1:] if sections else []
+    elif sections:  # the title in the frame's top edge, the message below it
+        sections[0] = sections[0][1:]
     if not sections or not sections[0]:
         return " ".join(panel.split())  # not a panel this parser knows: all of it, one line
     message = " ".join(sections[0])
