@@ -1,4 +1,4 @@
-"""`jaxswarm train`, killed with SIGKILL at a chosen moment (tests/test_kill_resume.py).
+"""`jaxswarm train`, killed with SIGKILL at a chosen moment (tests/test_runner.py).
 
     python -m tests.killed_run MOMENT TRAIN_ARGS...
 

@@ -1,9 +1,14 @@
-"""`jaxswarm.run` end to end on the tiny config: files, selection, resume, refusals, the same
-result through Python and through `jaxswarm train`, and the quick-start notebook."""
+"""`jaxswarm.run` end to end on the tiny config: files, selection, resume, a run killed with
+SIGKILL three times, refusals, the same result through Python and through `jaxswarm train`,
+and the quick-start notebook."""
 
 import json
 import os
+import pathlib
 import shutil
+import signal
+import subprocess
+import sys
 
 import jax
 import jax.numpy as jnp
@@ -14,6 +19,7 @@ from nbclient import NotebookClient
 
 import jaxswarm
 from jaxswarm import runner
+from jaxswarm.checkpoint import Checkpointer
 from jaxswarm.cli import main
 from tests.helpers import tiny_config
 from tests.test_notebook import PATH, outputs
@@ -21,6 +27,7 @@ from tests.tiny import TINY_ARGS
 
 pytestmark = pytest.mark.slow
 TIMING = ("seconds_this_session",)
+ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
@@ -124,6 +131,62 @@ def test_resume_after_the_last_checkpoint_records_the_reselection(result, tmp_pa
     (copy / "final.json").unlink()
     resumed = jaxswarm.run(tiny_config(out=str(copy), checkpoint_every=3, resume=True), False)
     assert without_timing(resumed.final) == without_timing(res.final)
+
+
+def killed_train(out, moment, resume=True):
+    """`jaxswarm train` of the fixture's run in a new process, killed with SIGKILL at
+    `moment` (tests/killed_run.py); True when it was."""
+    args = [*TINY_ARGS, "--checkpoint-every", "3", "--out", str(out)]
+    proc = subprocess.run(
+        [sys.executable, "-m", "tests.killed_run", moment, *args, *(["--resume"] * resume)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
+    assert proc.returncode == -signal.SIGKILL, proc.stderr
+    return proc.stdout
+
+
+def test_a_run_killed_three_times_resumes_to_the_uninterrupted_result(result, tmp_path):
+    """Killed during a chunk, while a checkpoint is written and during the final evaluation,
+    resumed each time: the uninterrupted run's final.json, metrics and train state, and a
+    half-written checkpoint is never the one restored. The new processes load the fixture's
+    programs from the session's compilation cache."""
+    whole, config, res = result
+    out = tmp_path / "killed"
+    killed_train(out, "chunk:4", resume=False)  # checkpoint 3 may still be being written
+    assert not (out / "final.json").exists()
+    killed_train(out, "checkpoint:4")
+    saved = sorted(os.listdir(out / "checkpoints"))
+    assert saved == ["3", "4.orbax-checkpoint-tmp"], saved  # 4 was cut off mid-write
+    stdout = killed_train(out, "final")
+    assert stdout.splitlines()[0].endswith("resuming after chunk 3")  # not the cut-off 4
+    assert sorted(os.listdir(out / "checkpoints")) == ["3", "4"]
+    assert not (out / "final.json").exists()
+
+    # the last resume in this process, with the fixture's compiled programs
+    jaxswarm.run(tiny_config(out=str(out), checkpoint_every=3, resume=True), progress=False)
+    final = lambda run: without_timing(json.loads((run / "final.json").read_text()))
+    assert final(out) == final(whole)
+    untimed = lambda run: [{k: v for k, v in r.items() if k != "train_seconds"}
+                           for r in records_of(run)]  # fmt: skip
+    assert untimed(out) == untimed(whole)
+    sessions = [json.loads(line) for line in (out / "sessions.jsonl").read_text().splitlines()]
+    assert len(sessions) == 4 and [s["start_chunk"] for s in sessions[2:]] == [3, 4]
+    assert sessions[0]["argv"][1] == "chunk:4"  # each session's command line
+    states = []
+    for run in (out, whole):
+        ckpt = Checkpointer(str(run))
+        states.append(ckpt.restore(res.state))
+        ckpt.close()
+    (step, state), (step_whole, state_whole) = states
+    assert step == step_whole == 4
+    raw = lambda x: (
+        jax.random.key_data(x) if jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key) else x
+    )
+    for a, b in zip(jax.tree.leaves(state), jax.tree.leaves(state_whole), strict=True):
+        np.testing.assert_array_equal(np.asarray(raw(a)), np.asarray(raw(b)))
 
 
 def test_a_diverged_run_stops_with_one_line_and_resumes_from_its_last_good_checkpoint(

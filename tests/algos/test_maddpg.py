@@ -83,7 +83,7 @@ def test_critic_loss_decreases_on_a_fixed_batch(built):
 
 
 def test_config_validation():
-    with pytest.raises(ValueError, match="maddpg: gamma"):
+    with pytest.raises(ValueError, match=r"maddpg\.gamma"):
         MADDPGConfig(gamma=1.0)
-    with pytest.raises(ValueError, match="maddpg: num_critics"):
+    with pytest.raises(ValueError, match=r"maddpg\.num_critics"):
         MADDPGConfig(num_critics=3)

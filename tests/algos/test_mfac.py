@@ -82,9 +82,9 @@ def test_critic_loss_decreases_on_a_fixed_batch(built):
 
 
 def test_config_validation():
-    with pytest.raises(ValueError, match="mfac: gamma"):
+    with pytest.raises(ValueError, match=r"mfac\.gamma"):
         MFACConfig(gamma=1.0)
-    with pytest.raises(ValueError, match="mfac: tau"):
+    with pytest.raises(ValueError, match=r"mfac\.tau"):
         MFACConfig(tau=0.0)
-    with pytest.raises(ValueError, match="mfac: num_critics"):
+    with pytest.raises(ValueError, match=r"mfac\.num_critics"):
         MFACConfig(num_critics=3)

@@ -89,5 +89,5 @@ def test_td_loss_decreases_on_a_fixed_batch():
 
 
 def test_config_validation():
-    with pytest.raises(ValueError, match="mfq: temperature"):
+    with pytest.raises(ValueError, match=r"mfq\.temperature"):
         MFQConfig(temperature=0.0)

@@ -132,7 +132,9 @@ def test_epsilon_anneals_then_stays():
 
 
 def test_config_validation():
-    with pytest.raises(ValueError, match="qmix: epsilon must"):
+    with pytest.raises(
+        ValueError, match=r"qmix\.epsilon_start must be in \[epsilon_end, 1\], got 0\.1"
+    ):
         QMIXConfig(epsilon_start=0.1, epsilon_end=0.5)
-    with pytest.raises(ValueError, match="qmix: lr"):
+    with pytest.raises(ValueError, match=r"qmix\.lr"):
         QMIXConfig(lr=0.0)

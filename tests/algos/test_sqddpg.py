@@ -130,7 +130,7 @@ def test_critic_loss_decreases_on_a_fixed_batch():
 
 
 def test_config_validation():
-    with pytest.raises(ValueError, match="sqddpg: num_coalitions"):
+    with pytest.raises(ValueError, match=r"sqddpg\.num_coalitions"):
         SQDDPGConfig(num_coalitions=0)
-    with pytest.raises(ValueError, match="sqddpg: tau"):
+    with pytest.raises(ValueError, match=r"sqddpg\.tau"):
         SQDDPGConfig(tau=0.0)
