@@ -89,6 +89,7 @@ def main(args: Args) -> dict:
     result = {
         "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
         "command": " ".join(command[1:]),
+        "env_steps": args.total_env_steps,
         "warm": warm,
         "end": end,
         "rss_growth_mib_per_hour": (end["rss_mib"] - warm["rss_mib"]) / hours if hours else 0,
@@ -128,10 +129,10 @@ def plot(result: dict, path: str) -> None:
     top.plot(minutes, [s["rss_mib"] for s in samples], label="resident memory (RSS)")
     top.axvline(result["warm"]["seconds"] / 60, color="grey", ls="--", label="end of warm-up")
     top.set_ylabel("MiB")
-    top.set_title(f"Soak: {result['command']}")
+    top.set_title(f"Soak: jaxswarm train, default config, {result['env_steps']:,} env steps")
     top.legend()
+    bottom.plot(minutes, [s["run_dir_mib"] for s in samples], label="run directory", lw=3)
     bottom.plot(minutes, [s["checkpoints_mib"] for s in samples], label="checkpoints/")
-    bottom.plot(minutes, [s["run_dir_mib"] for s in samples], label="run directory")
     bottom.set_xlabel("minutes")
     bottom.set_ylabel("MiB on disk")
     bottom.legend()
