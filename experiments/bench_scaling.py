@@ -149,8 +149,9 @@ def plot(results: dict, path: str) -> None:
 
     fig, ax = plt.subplots(figsize=(7, 4.5))
     for name, by_size in results.items():
-        sizes = sorted(int(n) for n in by_size if str(n).isdigit())
-        ms = [by_size[n if n in by_size else str(n)]["ms_per_update"] for n in sizes]
+        by_size = {str(n): r for n, r in by_size.items()}  # sizes are str keys in JSON
+        sizes = sorted(int(n) for n in by_size if n.isdigit())
+        ms = [by_size[str(n)]["ms_per_update"] for n in sizes]
         on_policy = issubclass(ALGORITHMS[VARIANTS.get(name, (name,))[0]], OnPolicyConfig)
         ax.plot(sizes, ms, "o--" if on_policy else "o-", label=name)
     ax.set(xscale="log", yscale="log", xlabel="UAVs a side", ylabel="ms per update")

@@ -398,18 +398,21 @@ def _keep_records(path: str, last_chunk: int) -> None:
         return
     with open(path) as f:
         lines = [line for line in f if line.strip() and json.loads(line)["chunk"] <= last_chunk]
+    write_text(path, "".join(lines))
+
+
+def write_text(path: str, text: str) -> None:
+    """Writes a file atomically (a temporary file renamed into place): a reader never sees a
+    half-written file."""
     tmp = path + ".tmp"
     with open(tmp, "w") as f:
-        f.writelines(lines)
+        f.write(text)
     os.replace(tmp, path)
 
 
 def write_json(path: str, data: dict) -> None:
-    """Writes JSON atomically: a reader never sees a half-written file."""
-    tmp = path + ".tmp"
-    with open(tmp, "w") as f:
-        json.dump(data, f, indent=2)
-    os.replace(tmp, path)
+    """Writes JSON atomically (`write_text`)."""
+    write_text(path, json.dumps(data, indent=2))
 
 
 def _jsonable(tree) -> dict:

@@ -45,7 +45,7 @@ class TournamentConfig:
     """reference policies that also enter (random, pursuit, evade; none: --references)."""
     seed: int = 0
     out: str = "runs/tournament"
-    """directory for tournament.csv, tournament.md and tournament.png."""
+    """directory for tournament.csv, .md, .json and .png."""
 
     def __post_init__(self):
         if not self.runs:
@@ -106,16 +106,15 @@ def results_table(counts: dict, names: list[str], episodes: int) -> list[dict]:
     """One row per ordered pairing (a, b), a != b, from a's side, with the Wilson interval."""
     from jaxswarm.evaluate import wilson_interval
 
+    both = {}  # (a, b) -> a's (wins, losses), for both orders of each pairing
+    for (a, b), c in counts.items():
+        both[(a, b)], both[(b, a)] = (c["wins"], c["losses"]), (c["losses"], c["wins"])
     rows = []
     for a in names:
         for b in names:
             if a == b:
                 continue
-            c = counts[(a, b)] if (a, b) in counts else counts[(b, a)]
-            wins, losses = (
-                (c["wins"], c["losses"]) if (a, b) in counts else (c["losses"], c["wins"])
-            )
-            wins, losses = int(wins), int(losses)
+            wins, losses = (int(n) for n in both[(a, b)])
             low, high = wilson_interval(wins, episodes)
             rows.append({
                 "first": a, "second": b, "episodes": episodes, "wins": wins, "losses": losses,
@@ -200,7 +199,7 @@ def tournament(cfg: TournamentConfig) -> list[dict]:
     import jax
 
     from jaxswarm.evaluate import round_robin
-    from jaxswarm.runner import write_json
+    from jaxswarm.runner import write_json, write_text
 
     env, params, entrants = load_entrants(cfg)
     names = list(entrants)
@@ -221,19 +220,13 @@ def tournament(cfg: TournamentConfig) -> list[dict]:
     writer = csv.DictWriter(table, fieldnames=list(rows[0]))
     writer.writeheader()
     writer.writerows(rows)
-    _write(os.path.join(cfg.out, "tournament.csv"), table.getvalue())
-    _write(os.path.join(cfg.out, "tournament.md"), markdown(rows, names))
+    write_text(os.path.join(cfg.out, "tournament.csv"), table.getvalue())
+    summary = markdown(rows, names)
+    write_text(os.path.join(cfg.out, "tournament.md"), summary)
     write_json(
         os.path.join(cfg.out, "tournament.json"), {"config": dataclasses.asdict(cfg), "rows": rows}
     )
     plot(rows, names, os.path.join(cfg.out, "tournament.png"))
-    print(markdown(rows, names))
+    print(summary)
     print(f"-> {cfg.out}/tournament.csv, tournament.md, tournament.json, tournament.png")
     return rows
-
-
-def _write(path: str, text: str) -> None:
-    """Writes a text file atomically."""
-    with open(path + ".tmp", "w") as f:
-        f.write(text)
-    os.replace(path + ".tmp", path)

@@ -8,12 +8,12 @@ import jax.numpy as jnp
 import pytest
 
 import jaxswarm
+from jaxswarm import runner
 from jaxswarm.checkpoint import Checkpointer
 from jaxswarm.cli import main
-from jaxswarm.config import CollectConfig, TrainConfig, config_from_dict, config_to_dict, override
+from jaxswarm.config import CollectConfig, TrainConfig, config_from_dict, override
 from jaxswarm.env import EnvParams, PursuitEvasion, validate_params
-from jaxswarm.runner import write_json
-from tests.tiny import TINY
+from tests.helpers import tiny_config
 
 DOC = pathlib.Path(__file__).resolve().parents[1] / "docs" / "reliability.md"
 E = "jaxswarm train: error: "
@@ -178,9 +178,7 @@ def dirs(tmp_path):
     run, empty = tmp_path / "run", tmp_path / "empty"
     run.mkdir()
     empty.mkdir()
-    saved = config_to_dict(TrainConfig(out=str(run)))
-    saved.pop("resume")
-    write_json(str(run / "config.json"), saved)
+    runner._open_run_dir(TrainConfig(out=str(run)))
     return {"RUN": str(run), "EMPTY": str(empty)}
 
 
@@ -202,16 +200,14 @@ def test_a_run_directory_is_replaced_only_with_overwrite(dirs):
     run = pathlib.Path(dirs["RUN"])
     (run / "metrics.jsonl").write_text('{"chunk": 1}\n')
     (run / "notes.txt").write_text("mine")
-    jaxswarm.runner._open_run_dir(TrainConfig(out=str(run), algo="mfac"), overwrite=True)
+    runner._open_run_dir(TrainConfig(out=str(run), algo="mfac"), overwrite=True)
     assert sorted(p.name for p in run.iterdir()) == ["config.json", "notes.txt"]
     assert json.loads((run / "config.json").read_text())["algo"] == "mfac"
 
 
 def foreign_checkpoint(run: pathlib.Path) -> None:
     """A run directory of the tiny config whose checkpoint holds another config's policy."""
-    saved = config_to_dict(TINY)
-    saved.pop("resume")
-    write_json(str(run / "config.json"), saved)
+    runner._open_run_dir(tiny_config(out=str(run)))
     ckpt = Checkpointer(str(run))
     ckpt.save(1, {"w": jnp.zeros(3)}, {"actor": {"kernel": jnp.zeros((5, 2))}})
     ckpt.wait()

@@ -45,6 +45,11 @@ def without_timing(final):
     return {k: v for k, v in final.items() if k not in TIMING}
 
 
+def untimed_records(out):
+    """metrics.jsonl without the chunks' wall times: what the same run must reproduce."""
+    return [{k: v for k, v in r.items() if k != "train_seconds"} for r in records_of(out)]
+
+
 def test_a_run_writes_its_files_as_it_goes(result):
     out, config, res = result
     assert sorted(os.listdir(out / "checkpoints")) == ["3", "4"]  # every 3rd chunk, and the last
@@ -101,10 +106,7 @@ def test_the_cli_gives_the_same_run(result, tmp_path):
     final = json.loads((cli_out / "final.json").read_text())
     assert without_timing(final) == without_timing(res.final)
     # the same config and seed on the same machine: bit-identical metrics
-    untimed = lambda records: [
-        {k: v for k, v in r.items() if k != "train_seconds"} for r in records
-    ]
-    assert untimed(records_of(cli_out)) == untimed(records_of(out))
+    assert untimed_records(cli_out) == untimed_records(out)
     saved = json.loads((cli_out / "config.json").read_text())
     assert saved == {**json.loads((out / "config.json").read_text()), "out": str(cli_out)}
 
@@ -169,9 +171,7 @@ def test_a_run_killed_three_times_resumes_to_the_uninterrupted_result(result, tm
     jaxswarm.run(tiny_config(out=str(out), checkpoint_every=3, resume=True), progress=False)
     final = lambda run: without_timing(json.loads((run / "final.json").read_text()))
     assert final(out) == final(whole)
-    untimed = lambda run: [{k: v for k, v in r.items() if k != "train_seconds"}
-                           for r in records_of(run)]  # fmt: skip
-    assert untimed(out) == untimed(whole)
+    assert untimed_records(out) == untimed_records(whole)
     sessions = [json.loads(line) for line in (out / "sessions.jsonl").read_text().splitlines()]
     assert len(sessions) == 4 and [s["start_chunk"] for s in sessions[2:]] == [3, 4]
     assert sessions[0]["argv"][1] == "chunk:4"  # each session's command line

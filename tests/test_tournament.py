@@ -8,11 +8,10 @@ import jax
 import jax.numpy as jnp
 import pytest
 
+from jaxswarm import runner
 from jaxswarm.checkpoint import Checkpointer
 from jaxswarm.cli import main
-from jaxswarm.config import config_to_dict
 from jaxswarm.evaluate import match
-from jaxswarm.runner import write_json
 from jaxswarm.tournament import TournamentConfig, entrant_names, load_entrants
 from tests.helpers import tiny_config
 
@@ -25,10 +24,7 @@ def make_run(path, algo, **changes):
     from jaxswarm.train import make_train
 
     config = tiny_config(algo=algo, out=str(path), **changes)
-    saved = config_to_dict(config)
-    saved.pop("resume")
-    path.mkdir(parents=True)
-    write_json(str(path / "config.json"), saved)
+    runner._open_run_dir(config)
     algo = make_train(config).algo
     policy = jax.vmap(lambda k: algo.policy_params(algo.init(k)))(jax.random.key(7)[None])
     ckpt = Checkpointer(str(path))
