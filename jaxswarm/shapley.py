@@ -38,6 +38,7 @@ __all__ = [
     "prefix_means",
     "prefix_shapley_mean_field_q",
     "exact_shapley",
+    "sampled_shapley",
 ]
 
 ValueFn = Callable[[chex.Array, chex.Array], chex.Array]
@@ -167,3 +168,28 @@ def exact_shapley(coalition_value_fn: Callable[[chex.Array], chex.Array], n: int
         w = jnp.asarray(weight[sizes[without]], values.dtype)
         phi.append(jnp.sum(w * (values[with_i] - values[without])))
     return jnp.stack(phi)
+
+
+def sampled_shapley(
+    coalition_value_fn: Callable[[chex.Array], chex.Array],
+    key: chex.PRNGKey,
+    alive: chex.Array,
+    num_samples: int,
+) -> chex.Array:
+    """Monte-Carlo Shapley values f32[N] of the alive agents over `num_samples` random orders.
+
+    The estimate of eq. 6 for any coalition value, with `coalition_value_fn(member_mask
+    bool[N]) -> f32` as in `exact_shapley`: each order is evaluated on its N + 1 prefixes
+    (vmapped), agent i's gain in it is v(prefix ∪ {i}) − v(prefix), and the credits are the
+    mean gains. Dead agents join no prefix and get 0; within each order the gains sum to
+    v(all alive) − v(∅).
+    """
+    n = alive.shape[-1]
+    order = jnp.argsort(coalition_ranks(key, alive, num_samples), axis=-1)  # [K, N]
+    position = jnp.argsort(order, axis=-1)  # position[k, j]: where agent j comes in order k
+    prefix = jnp.arange(n + 1)
+    members = (position[:, None, :] < prefix[None, :, None]) & alive  # [K, N + 1, N]
+    values = jax.vmap(jax.vmap(coalition_value_fn))(members)  # [K, N + 1]
+    gain_sorted = values[:, 1:] - values[:, :-1]  # gain of the agent at each position
+    gain = jnp.take_along_axis(gain_sorted, position, axis=-1)
+    return jnp.where(alive, jnp.mean(gain, axis=0), 0.0)

@@ -167,3 +167,24 @@ def test_shapley_weights_match_the_formula():
         s = len(subset)
         expect = math.factorial(s) * math.factorial(n - s - 1) / math.factorial(n)
         assert abs(freq - expect) < 0.01
+
+
+def test_sampled_shapley_matches_the_mean_field_credit_and_converges_to_exact():
+    n = 6
+    alive = jnp.array([True, True, False, True, True, True])
+    actions = jax.random.uniform(jax.random.key(11), (n, 2), minval=-1, maxval=1)
+    v = coalition_value(actions, n)
+    # The same orders as the mean-field estimator's give the same credit.
+    key = jax.random.key(12)
+    masks = shapley.coalition_masks(key, alive, 8)
+    np.testing.assert_allclose(
+        shapley.sampled_shapley(v, key, alive, 8),
+        shapley.shapley_mean_field_q(value_fn, actions, alive, masks),
+        atol=1e-5,
+    )
+    # Over many orders, the exact Shapley values of the game of the alive agents.
+    many = shapley.sampled_shapley(v, jax.random.key(13), alive, 20_000)
+    keep = np.flatnonzero(np.asarray(alive))
+    exact = shapley.exact_shapley(coalition_value(actions[keep], n), len(keep))
+    np.testing.assert_allclose(many[keep], exact, atol=0.02 * float(jnp.max(jnp.abs(exact))))
+    assert many[2] == 0

@@ -102,6 +102,10 @@ class Algorithm(NamedTuple):
     on_policy: the data path: False learns from the replay buffer, True from the learner's
         trajectories of the collection phase just played (the algorithm's own epochs and
         minibatches)
+    coalition_value: algorithms with a coalition critic (SMFMARL) only, None otherwise;
+        coalition_value(algo_state, obs f32[N, obs_dim], state f32[S], actions f32[N, 2]) ->
+        v(member_mask bool[N]) -> f32[]: the learnt value of a coalition of the camp at one
+        step, from which `jaxswarm.credit` estimates each agent's Shapley credit
     """
 
     init: Callable[[chex.PRNGKey], Any]
@@ -111,3 +115,4 @@ class Algorithm(NamedTuple):
     policy_params: Callable[[Any], Any]
     random_act: Callable[[chex.PRNGKey, tuple[int, ...]], chex.Array] = uniform_act
     on_policy: bool = False
+    coalition_value: Callable[[Any, chex.Array, chex.Array, chex.Array], Callable] | None = None

@@ -19,6 +19,8 @@ Two views of a coalition's value, `SMFMARLConfig.critic_view`:
   did what, docs/design.md).
 
 K = 0 is plain mean-field actor-critic: the one coalition of agent i is every other alive agent.
+`Algorithm.coalition_value` gives the learnt v(C) of any coalition, for the credit view
+(`jaxswarm.credit`).
 """
 
 from __future__ import annotations
@@ -43,8 +45,8 @@ class SMFMARLConfig(common.ActorCriticConfig):
     its own.
 
     Attributes:
-        num_coalitions: K, coalition samples per transition and update (0: plain mean field;
-            the agent view counts 0 as 1).
+        num_coalitions: K, coalition samples per transition and update (0: plain mean field,
+            each agent's one coalition is every other alive agent, in either view).
         critic_view: "agent" (default): a coalition's value is the sum of its members' own
             values q(o_j, a_j, m_C, c_C), each learnt from the member's own reward
             (`jaxswarm.algos.smfmarl_agent`). "team": one coalition value v(s, m, c) of the
@@ -245,4 +247,23 @@ def make_smfmarl(config: SMFMARLConfig, obs_dim: int, state_dim: int, team_size:
         priorities = jnp.abs(y - v_all)
         return new_state, metrics, priorities
 
-    return Algorithm(init, actor.act, update, actor.policy, lambda state: state.actor)
+    def coalition_value(state: common.ActorCriticState, obs, global_state, actions):
+        """v(member_mask) = v_φ(s, mean of the members' items, |C| / N), the first critic."""
+        critic = networks.merge(critic_def, jax.tree.map(lambda x: x[0], state.critic))
+        z = critic.encode(global_state)
+        items = critic.items(obs, actions)
+
+        def value(member: chex.Array) -> chex.Array:
+            mean, count = team_mean(items, member)
+            return critic.head(z, mean, count / n)
+
+        return value
+
+    return Algorithm(
+        init,
+        actor.act,
+        update,
+        actor.policy,
+        lambda state: state.actor,
+        coalition_value=coalition_value,
+    )

@@ -20,7 +20,8 @@ grand coalition of the target actor's actions at s′ (the minimum over target c
 `num_critics 2`). Actor: maximise the mean over alive i and samples k of v(C_{k,i} ∪ i) with
 agent i's action from μ_θ(o_i) and the members' current-policy actions held by
 `stop_gradient`; v(C_{k,i}) does not depend on a_i. `member_weight` scales the members' term
-(1: the Shapley marginal; 0: agent i's own value only).
+(1: the Shapley marginal; 0: agent i's own value only). With K = 0 every agent's one coalition
+is the grand coalition of the alive team: mean field alone, no Shapley sampling.
 
 q is `networks.MemberCritic`: w·relu(P(o_j, a_j) + M(m, c)) + b with P computed once per agent
 and the linear M once per coalition, so every (coalition, member) pair costs O(head_width).
@@ -40,7 +41,7 @@ def make_smfmarl_agent(config, obs_dim: int, state_dim: int, team_size: int) -> 
     """SMFMARL with per-agent decomposed coalition values (see the module docstring)."""
     del state_dim
     n = team_size
-    k = max(config.num_coalitions, 1)
+    k = config.num_coalitions
     nc = config.num_critics
 
     actor = common.deterministic_actor(config, obs_dim)
@@ -63,9 +64,13 @@ def make_smfmarl_agent(config, obs_dim: int, state_dim: int, team_size: int) -> 
         return common.init_state(actor.init(key_actor), critics, actor_tx, critic_tx)
 
     def coalitions_with_self(key, alive):
-        """bool[B, K, N, N]: C_{k,i} ∪ {i} for alive i (a dead i's row is empty)."""
-        keys = jax.random.split(key, alive.shape[0])
-        masks = jax.vmap(shapley.coalition_masks, in_axes=(0, 0, None))(keys, alive, k)
+        """bool[B, K, N, N]: C_{k,i} ∪ {i} for alive i (a dead i's row is empty); with
+        K = 0 one sample, the grand coalition of the alive agents for every i."""
+        if k == 0:
+            masks = jax.vmap(shapley.grand_coalition_masks)(alive)
+        else:
+            keys = jax.random.split(key, alive.shape[0])
+            masks = jax.vmap(shapley.coalition_masks, in_axes=(0, 0, None))(keys, alive, k)
         eye = jnp.eye(n, dtype=bool)[None, None]
         return (masks | eye) & alive[:, None, :, None] & alive[:, None, None, :]
 
@@ -147,4 +152,24 @@ def make_smfmarl_agent(config, obs_dim: int, state_dim: int, team_size: int) -> 
         priorities = jnp.sum(td, -1) / jnp.maximum(jnp.sum(alive, -1), 1.0)
         return new_state, metrics, priorities
 
-    return Algorithm(init, actor.act, update, actor.policy, lambda state: state.actor)
+    def coalition_value(state, obs, global_state, actions):
+        """v(member_mask) = Σ_{j ∈ C} q(o_j, a_j, m_C, |C| / N), the first critic."""
+        del global_state
+        critic = networks.merge(critic_def, jax.tree.map(lambda x: x[0], state.critic))
+        p = critic.members(obs, actions)  # [N, H]
+
+        def value(member):
+            mean, count = common.team_mean(actions, member)
+            q = critic.q(p, critic.field_term(mean, count / n)[None])  # [N]
+            return jnp.sum(jnp.where(member, q, 0.0))
+
+        return value
+
+    return Algorithm(
+        init,
+        actor.act,
+        update,
+        actor.policy,
+        lambda state: state.actor,
+        coalition_value=coalition_value,
+    )

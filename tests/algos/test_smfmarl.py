@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxswarm import shapley
+from jaxswarm import networks, shapley
 from jaxswarm.algos import SMFMARLConfig, TeamBatch, make_smfmarl
 from jaxswarm.algos.smfmarl import coalition_actor_values, team_mean
 
@@ -173,3 +173,29 @@ def test_config_validation():
         SMFMARLConfig(gamma=1.0)
     with pytest.raises(ValueError, match="critic_loss"):
         SMFMARLConfig(critic_loss="huber")
+
+
+def test_coalition_value_is_the_critic_at_the_coalitions_mean_field():
+    algo = make_smfmarl(SMALL, OBS, STATE, N)
+    state = algo.init(jax.random.key(0))
+    batch = make_batch(jax.random.key(12))
+    obs, s, actions = batch.obs[0], batch.state[0], batch.actions[0]
+    value = algo.coalition_value(state, obs, s, actions)
+    critic = networks.merge(
+        networks.split(
+            networks.MeanFieldCritic(
+                STATE, (16,), 8, 2, rngs=networks.Rngs(0), obs_dim=OBS, embed_dim=4
+            )
+        )[0],
+        jax.tree.map(lambda x: x[0], state.critic),
+    )
+    member = jnp.array([False, True, True, False])
+    items = critic.items(obs, actions)
+    want = critic.head(critic.encode(s), items[1:3].mean(0), jnp.asarray(2 / N))
+    np.testing.assert_allclose(value(member), want, rtol=1e-5)
+    # Sampled Shapley credits of the learnt value telescope to v(all alive) - v(empty).
+    alive = batch.alive[0]
+    credit = shapley.sampled_shapley(value, jax.random.key(13), alive, 16)
+    np.testing.assert_allclose(
+        jnp.sum(credit), value(alive) - value(jnp.zeros(N, bool)), rtol=1e-4, atol=1e-6
+    )

@@ -86,3 +86,41 @@ def test_member_weight_scales_only_the_members_term(built):
     members = objective[1.0] - objective[0.0]
     assert abs(members) > 1e-6
     np.testing.assert_allclose(objective[2.0], objective[0.0] + 2 * members, rtol=1e-4, atol=1e-6)
+
+
+def test_k0_is_mean_field_alone():
+    """K = 0: every member regresses q(o_j, a_j, m_all, N_alive / N) onto its own target, with
+    no coalition draws (the update does not depend on its key)."""
+    config = dataclasses.replace(SMALL, num_coalitions=0)
+    algo = make_smfmarl(config, OBS, STATE, N)
+    state = algo.init(jax.random.key(0))
+    batch = make_batch(jax.random.key(8), terminated=1.0, reward=2.0)
+    update = jax.jit(algo.update)
+    _, metrics, _ = update(state, batch, jax.random.key(1))
+    _, metrics_other_key, _ = update(state, batch, jax.random.key(2))
+    np.testing.assert_array_equal(metrics["critic_loss"], metrics_other_key["critic_loss"])
+    critic_def, _ = networks.split(networks.MemberCritic(OBS, (16,), 8, rngs=networks.Rngs(0)))
+    critic = networks.merge(critic_def, jax.tree.map(lambda x: x[0], state.critic))
+    errors = []
+    for b in range(B):
+        alive = np.asarray(batch.alive[b])
+        mean = jnp.asarray(np.asarray(batch.actions[b])[alive].mean(0))
+        field = critic.field_term(mean, jnp.asarray(alive.sum() / N))
+        for j in np.flatnonzero(alive):
+            q = float(critic.q(critic.members(batch.obs[b, j], batch.actions[b, j]), field))
+            errors.append((q - float(batch.agent_reward[b, j])) ** 2)
+    np.testing.assert_allclose(metrics["critic_loss"], np.mean(errors), rtol=1e-5)
+
+
+def test_coalition_value_is_the_sum_of_the_members_values(built):
+    algo, state, _ = built
+    batch = make_batch(jax.random.key(9))
+    obs, actions = batch.obs[0], batch.actions[0]
+    value = algo.coalition_value(state, obs, batch.state[0], actions)
+    critic_def, _ = networks.split(networks.MemberCritic(OBS, (16,), 8, rngs=networks.Rngs(0)))
+    critic = networks.merge(critic_def, jax.tree.map(lambda x: x[0], state.critic))
+    member = jnp.array([True, False, True, True])
+    field = critic.field_term(actions[np.asarray(member)].mean(0), jnp.asarray(3 / N))
+    want = sum(float(critic.q(critic.members(obs[j], actions[j]), field)) for j in (0, 2, 3))
+    np.testing.assert_allclose(value(member), want, rtol=1e-5)
+    assert float(value(jnp.zeros(N, bool))) == 0.0  # the empty coalition has no members
