@@ -42,7 +42,8 @@ def _from_saveable(tree: Any, like: Any) -> Any:
 
 
 def _abstract(tree: Any) -> Any:
-    return jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype), _to_saveable(tree))
+    """The saveable layout of `tree`, of arrays or of `jax.ShapeDtypeStruct`s."""
+    return jax.eval_shape(_to_saveable, tree)
 
 
 class Checkpointer:
@@ -136,13 +137,8 @@ def _first_line(err: Exception) -> str:
     return text if len(text) <= 200 else text[:197] + "..."
 
 
-def load_policy(run_dir: str, seed_index: int = 0):
-    """(policy_fn, params) of the last checkpoint of a training run directory.
-
-    policy_fn(params, obs f32[n_team, obs_dim], key) -> actions f32[n_team, 2], the greedy
-    policy, in the same form as the reference policies of `jaxswarm.policies`. A run over
-    several seeds holds one policy per seed: `seed_index` picks one.
-    """
+def _run_trainer(run_dir: str, seed_index: int):
+    """(config, trainer) of a training run directory, with `seed_index` checked."""
     import json
 
     from jaxswarm.config import config_from_dict
@@ -155,15 +151,41 @@ def load_policy(run_dir: str, seed_index: int = 0):
         config = config_from_dict(json.load(f))
     if not 0 <= seed_index < config.num_seeds:
         raise ValueError(f"seed_index must be in [0, {config.num_seeds}), got {seed_index}")
-    trainer = make_train(config)
+    return config, make_train(config)
+
+
+def _restore_item(run_dir: str, item: str, like: Any) -> Any:
+    ckpt = Checkpointer(run_dir)
+    try:
+        if item == "policy":
+            return ckpt.restore_policy(like)
+        return ckpt.restore(like)[1]
+    finally:
+        ckpt.close()
+
+
+def load_policy(run_dir: str, seed_index: int = 0):
+    """(policy_fn, params) of the last checkpoint of a training run directory.
+
+    policy_fn(params, obs f32[n_team, obs_dim], key) -> actions f32[n_team, 2], the greedy
+    policy, in the same form as the reference policies of `jaxswarm.policies`. A run over
+    several seeds holds one policy per seed: `seed_index` picks one.
+    """
+    config, trainer = _run_trainer(run_dir, seed_index)
     like = jax.eval_shape(
         lambda: jax.vmap(lambda k: trainer.algo.policy_params(trainer.algo.init(k)))(
             jax.random.split(jax.random.key(0), config.num_seeds)
         )
     )
-    ckpt = Checkpointer(run_dir)
-    try:
-        params = ckpt.restore_policy(like)
-    finally:
-        ckpt.close()
+    params = _restore_item(run_dir, "policy", like)
     return trainer.algo.policy, jax.tree.map(lambda x: x[seed_index], params)
+
+
+def load_learner(run_dir: str, seed_index: int = 0):
+    """(trainer, algo_state) of one seed's learner at the last checkpoint of a run directory:
+    the algorithm's whole state (critics included), e.g. for `jaxswarm.credit`. Reads the
+    whole train state, replay buffer included."""
+    config, trainer = _run_trainer(run_dir, seed_index)
+    keys = jax.random.split(jax.random.key(0), config.num_seeds)
+    state = _restore_item(run_dir, "state", jax.eval_shape(jax.vmap(trainer.init), keys))
+    return trainer, jax.tree.map(lambda x: x[seed_index], state.algo)

@@ -22,6 +22,7 @@ class Trajectory(NamedTuple):
         reward: f32[T, n]. done: bool[T] (True from the final step on).
         winner: i32[] (0 red, 1 blue, -1 draw, -2 not over within T steps).
         locks: i8[T, n, n] Γ of each step. length: i32[] steps played.
+        actions: f32[T, n, 2] both camps' actions at each step (zero once over).
     """
 
     states: EnvState
@@ -30,6 +31,7 @@ class Trajectory(NamedTuple):
     winner: chex.Array
     locks: chex.Array
     length: chex.Array
+    actions: chex.Array
 
 
 def joint_actions(
@@ -73,18 +75,20 @@ def play_episode(
         next_state = jax.tree.map(keep, next_state, state)
         next_obs = keep(next_obs, obs)
         reward = jnp.where(over, 0.0, reward)
+        actions = jnp.where(over, 0.0, actions)
         locks = jnp.where(over, jnp.zeros_like(info["locks"]), info["locks"])
         winner = jnp.where(over, winner, info["winner"])
         length = length + (~over).astype(jnp.int32)
         over = over | done
-        return (next_obs, next_state, over, winner, length), (next_state, reward, over, locks)
+        out = (next_state, reward, over, locks, actions)
+        return (next_obs, next_state, over, winner, length), out
 
     init = (obs, state, jnp.array(False), jnp.array(-2, jnp.int32), jnp.array(0, jnp.int32))
-    (_, _, _, winner, length), (states, reward, done, locks) = jax.lax.scan(
+    (_, _, _, winner, length), (states, reward, done, locks, actions) = jax.lax.scan(
         body, init, jax.random.split(key_run, num_steps)
     )
     states = jax.tree.map(lambda s0, s: jnp.concatenate([s0[None], s]), state, states)
-    return Trajectory(states, reward, done, winner, locks, length)
+    return Trajectory(states, reward, done, winner, locks, length, actions)
 
 
 def play_episodes(

@@ -24,7 +24,9 @@ def test_play_episode_matches_stepping_the_env_by_hand():
     winner, length = -2, 0
     for t, k in enumerate(jax.random.split(key_run, 40)):
         key_act, key_step = jax.random.split(k)
-        obs, state, reward, done, info = step(key_step, state, act(obs, key_act), PARAMS)
+        actions = act(obs, key_act)
+        obs, state, reward, done, info = step(key_step, state, actions, PARAMS)
+        np.testing.assert_allclose(traj.actions[t], actions, rtol=1e-5, atol=1e-6)
         np.testing.assert_allclose(traj.reward[t], reward, rtol=1e-5, atol=1e-6)
         np.testing.assert_allclose(traj.states.pos[t + 1], state.pos, rtol=1e-5, atol=1e-4)
         length += 1
@@ -50,6 +52,7 @@ def test_after_the_end_the_state_holds_and_nothing_is_rewarded():
                 np.broadcast_to(final, (41 - length,) + final.shape),
             )
             np.testing.assert_array_equal(np.asarray(trajs.reward[e, length:]), 0.0)
+            np.testing.assert_array_equal(np.asarray(trajs.actions[e, length:]), 0.0)
             assert int(trajs.winner[e]) in (0, 1, -1)
             alive = np.asarray(trajs.states.alive[e, length])
             assert not alive[:3].any() or not alive[3:].any()  # ended early: a camp is gone
