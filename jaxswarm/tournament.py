@@ -4,7 +4,8 @@ reference policies, as the paper's 200-episode head-to-head (Fig. 3), with inter
     jaxswarm tournament runs/smfmarl-seed0 runs/qmix-seed0 runs/maddpg-seed0 --episodes 200
 
 Each run directory's output policy (`jaxswarm.load_policy`, any algorithm, discrete or
-continuous) and each reference policy is an entrant; every pairing plays `episodes` episodes,
+continuous; each seed's, named `run/seedN`, for a run of several vmapped seeds) and each
+reference policy is an entrant; every pairing plays `episodes` episodes,
 half with each entrant as red, all pairings in one batched rollout. The runs must share the
 game (team size, observation slots, episode length). Writes to `out`:
 
@@ -97,7 +98,13 @@ def load_entrants(cfg: TournamentConfig) -> tuple[Any, Any, dict]:
                     f"{cfg.runs[0]} has {getattr(first, field)}"
                 )
     env = PursuitEvasion(first.team_size, first.team_size, first.n_obs, first.n_obs_allies)
-    entrants = {name: load_policy(run) for name, run in zip(entrant_names(cfg.runs), cfg.runs)}
+    entrants = {}
+    for name, run, config in zip(entrant_names(cfg.runs), cfg.runs, configs):
+        if config.num_seeds == 1:
+            entrants[name] = load_policy(run)
+            continue
+        for i in range(config.num_seeds):  # a run of vmapped seeds enters once per seed
+            entrants[f"{name}/seed{config.seed + i}"] = load_policy(run, i)
     entrants.update({name: (REFERENCE_POLICIES[name], None) for name in cfg.references})
     return env, env_params(configs[0], env), entrants
 

@@ -20,13 +20,14 @@ EPISODES = 4
 
 def make_run(path, algo, **changes):
     """A run directory as `jaxswarm train` leaves it, with an untrained policy: config.json and a
-    checkpoint whose "policy" item is the algorithm's initial policy (one seed)."""
+    checkpoint whose "policy" item is the algorithm's initial policy of each seed."""
     from jaxswarm.train import make_train
 
     config = tiny_config(algo=algo, out=str(path), **changes)
     runner._open_run_dir(config)
     algo = make_train(config).algo
-    policy = jax.vmap(lambda k: algo.policy_params(algo.init(k)))(jax.random.key(7)[None])
+    keys = jax.random.split(jax.random.key(7), config.num_seeds)
+    policy = jax.vmap(lambda k: algo.policy_params(algo.init(k)))(keys)
     ckpt = Checkpointer(str(path))
     ckpt.save(1, {"step": jnp.zeros(1)}, policy)
     ckpt.wait()
@@ -82,3 +83,12 @@ def test_runs_of_another_game_are_refused(runs, tmp_path, capsys):
 def test_entrants_are_named_by_their_directories_until_distinct():
     assert entrant_names(("x/a/run", "x/b/qmix")) == ["run", "qmix"]
     assert entrant_names(("x/a/seed0", "x/b/seed0")) == ["a/seed0", "b/seed0"]
+
+
+def test_a_run_of_several_seeds_enters_once_per_seed(tmp_path):
+    run = make_run(tmp_path / "smfmarl", "smfmarl", num_seeds=2, seed=4)
+    _, _, entrants = load_entrants(TournamentConfig(runs=(run,), references=("random",)))
+    assert list(entrants) == ["smfmarl/seed4", "smfmarl/seed5", "random"]
+    first, second = (jax.tree.leaves(entrants[f"smfmarl/seed{s}"][1]) for s in (4, 5))
+    assert all(a.shape == b.shape for a, b in zip(first, second))
+    assert any(not jnp.array_equal(a, b) for a, b in zip(first, second))
