@@ -181,7 +181,7 @@ def plot(rows: list[dict], names: list[str], path: str) -> None:
     fig.colorbar(image, ax=left, fraction=0.046, label="win rate")
     first = [r for r in rows if r["first"] == names[0]]
     y = np.arange(len(first))
-    episodes = first[0]["episodes"]
+    episodes = np.array([r["episodes"] for r in first])
     won = np.array([r["wins"] for r in first]) / episodes
     drawn = np.array([r["draws"] for r in first]) / episodes
     lost = np.array([r["losses"] for r in first]) / episodes
@@ -193,7 +193,8 @@ def plot(rows: list[dict], names: list[str], path: str) -> None:
     right.errorbar(won, y, xerr=[low, high], fmt="none", ecolor="black", capsize=3)
     right.set_yticks(y, [r["second"] for r in first])
     right.set_xlim(0, 1)
-    right.set_xlabel(f"share of the {episodes} episodes (whiskers: 95% interval)")
+    counts = "/".join(str(e) for e in sorted(set(episodes.tolist())))
+    right.set_xlabel(f"share of the pairing's {counts} episodes (whiskers: 95% interval)")
     right.set_title(f"{names[0]} against each opponent")
     right.legend(loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=3, fontsize=8)
     fig.tight_layout()

@@ -103,6 +103,8 @@ def draw_state(
         ax.set_xlim(-1.05 * half, 1.05 * half)
         ax.set_ylim(-1.05 * half, 1.05 * half)
     ax.set_aspect("equal")
+    ax.set_xlabel("x (m)", fontsize=7)
+    ax.set_ylabel("y (m)", fontsize=7)
     n_red_alive = int(s["alive"][:n_red].sum())
     n_blue_alive = int(s["alive"][n_red:].sum())
     ax.set_title(
@@ -126,9 +128,16 @@ def save_frame(path: str, state: EnvState, params: EnvParams, n_red: int, **kwar
 
 
 def save_snapshots(
-    path: str, states: EnvState, params: EnvParams, n_red: int, times: Sequence[int]
+    path: str,
+    states: EnvState,
+    params: EnvParams,
+    n_red: int,
+    times: Sequence[int],
+    *,
+    title: str | None = None,
 ) -> None:
-    """A grid of snapshots of a stacked trajectory at the given steps (paper Fig. 4)."""
+    """A grid of snapshots of a stacked trajectory at the given steps (paper Fig. 4), under
+    an optional figure title."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -142,6 +151,8 @@ def save_snapshots(
         draw_state(ax, states, params, n_red, t=t, show_radar=False, trails=pos[: t + 1])
     for ax in list(axes.flat)[len(times) :]:
         ax.axis("off")
+    if title:
+        fig.suptitle(title, fontsize=11)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)

@@ -1,0 +1,224 @@
+"""What the paper's experiment scripts share: the two profiles, training (or reusing) the runs
+of a results folder, the pooled tournament and the CSV writer.
+
+Every script takes `--profile tiny|quick|paper` and `--results DIR` (default `results/<profile>`).
+Runs live in `DIR/runs/<name>`: a script reuses a finished run (its `final.json` exists),
+resumes an interrupted one, and trains a missing one, so the scripts of one profile share
+their runs and each can also be run alone from a clean clone.
+
+- tiny: 3v3 episodes of 40 steps, 2,000 env steps: seconds a run, to try a script (or its
+  changes); its numbers mean nothing.
+- quick: 5v5, 60k env steps in 10k-step chunks, two seeds vmapped, 40-episode pairings; runs
+  every script in at most 20 minutes on a 2-core CPU. It checks the pipeline; its numbers are
+  not the paper's experiment.
+- paper: the paper's scale, 15v15 for 4M env steps (40,000 episodes of 100 steps) with every
+  algorithm's defaults, three seeds vmapped, 200-episode pairings; hours per run on a CPU.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import json
+import os
+import time
+from typing import Literal
+
+import tyro
+
+import jaxswarm
+from jaxswarm import runner
+from jaxswarm.config import TrainConfig, override
+
+PROFILES = {
+    "tiny": dict(
+        settings={
+            "total_env_steps": 2_000,
+            "chunk_env_steps": 1_000,
+            "num_seeds": 2,
+            "env.team_size": 3,
+            "env.n_obs": 2,
+            "env.n_obs_allies": 1,
+            "env.max_steps": 40,
+            "collect.num_envs": 8,
+            "collect.warmup_env_steps": 200,
+            "replay.buffer_size": 4_000,
+            "replay.batch_size": 16,
+            "replay.updates_per_rollout": 2,
+            "selfplay.interval": 500,
+            "selfplay.pool": 2,
+            "select.eval_episodes": 4,
+            "select.final_eval_episodes": 4,
+            "select.candidates": 2,
+        },
+        episodes=4,
+    ),
+    "quick": dict(
+        settings={
+            "total_env_steps": 60_000,
+            "chunk_env_steps": 10_000,
+            "num_seeds": 2,
+            "env.team_size": 5,
+            "env.n_obs": 3,
+            "env.n_obs_allies": 2,
+            "collect.num_envs": 32,
+            "collect.warmup_env_steps": 5_000,
+            "replay.buffer_size": 100_000,
+            "selfplay.interval": 20_000,
+            "select.eval_episodes": 16,
+            "select.final_eval_episodes": 40,
+            "select.candidates": 2,
+        },
+        episodes=40,
+    ),
+    "paper": dict(settings={"total_env_steps": 4_000_000, "num_seeds": 3}, episodes=200),
+}
+REFERENCES = ("random", "pursuit")
+# the paper's comparison (Fig. 2, 3): SMFMARL and its three baselines, each with its defaults
+ALGORITHMS = {name: (name, {}) for name in ("smfmarl", "qmix", "maddpg", "coma")}
+
+
+@dataclasses.dataclass(frozen=True)
+class Args:
+    """A script of `experiments/paper/`."""
+
+    profile: Literal["tiny", "quick", "paper"] = "quick"
+    """tiny: seconds, to try a script; quick: a 5v5 check of the pipeline in minutes; paper:
+    the paper's 15v15 4M-step scale."""
+    results: str = ""
+    """results folder (default: results/<profile>); runs are kept in its runs/."""
+    seed: int = 0
+    """the first training seed, and the seed of the tournament's and renders' episodes."""
+
+    @property
+    def folder(self) -> str:
+        return self.results or os.path.join("results", self.profile)
+
+    @property
+    def episodes(self) -> int:
+        return PROFILES[self.profile]["episodes"]
+
+
+def parse(description: str) -> Args:
+    return tyro.cli(Args, description=description)
+
+
+def run_config(args: Args, name: str, algo: str, changes: dict | None = None) -> TrainConfig:
+    """The config of run `name`: the profile's settings, then the variant's `changes`."""
+    out = os.path.join(args.folder, "runs", name)
+    settings = {**PROFILES[args.profile]["settings"], "seed": args.seed, "out": out, "algo": algo}
+    return override(TrainConfig(), {**settings, **(changes or {})})
+
+
+def train(args: Args, variants: dict[str, tuple[str, dict]]) -> dict[str, str]:
+    """Trains each variant {name: (algo, changes)} that the results folder lacks (resuming an
+    interrupted one) and returns {name: run directory}."""
+    dirs = {}
+    for i, (name, (algo, changes)) in enumerate(variants.items()):
+        config = run_config(args, name, algo, changes)
+        dirs[name] = config.out
+        if os.path.exists(os.path.join(config.out, "final.json")):
+            print(f"[{i + 1}/{len(variants)}] {name}: reusing {config.out}")
+            continue
+        resume = os.path.exists(os.path.join(config.out, "config.json"))
+        print(f"[{i + 1}/{len(variants)}] {name}: {'resuming' if resume else 'training'}")
+        start = time.perf_counter()
+        jaxswarm.run(dataclasses.replace(config, resume=resume))
+        print(f"[{i + 1}/{len(variants)}] {name}: {time.perf_counter() - start:.0f} s")
+    return dirs
+
+
+def pooled_tournament(args: Args, dirs: dict[str, str], out: str) -> list[dict]:
+    """Every seed of every run against every other and the reference policies
+    (`jaxswarm tournament`, in `out/`), then each pair of runs' results pooled over their
+    seeds: one row per ordered pair of entrants (runs by name, and the references), with the
+    Wilson interval of the pooled win rate. Writes `out/pooled.csv`, `.md` and `.png`."""
+    from jaxswarm import tournament
+    from jaxswarm.evaluate import wilson_interval
+
+    cfg = tournament.TournamentConfig(
+        runs=tuple(dirs.values()), episodes=args.episodes, references=REFERENCES,
+        seed=args.seed, out=out,
+    )  # fmt: skip
+    rows = tournament.tournament(cfg)
+    group = {}  # entrant -> run name (every seed of a run is one group)
+    for entrant in {r["first"] for r in rows}:
+        base = os.path.basename(entrant.split("/seed")[0]) if "/seed" in entrant else entrant
+        group[entrant] = base
+    names = [*dirs, *REFERENCES]
+    pooled = {}
+    for r in rows:
+        a, b = group[r["first"]], group[r["second"]]
+        if a == b:
+            continue
+        total = pooled.setdefault((a, b), {"episodes": 0, "wins": 0, "losses": 0, "draws": 0})
+        for field in total:
+            total[field] += r[field]
+    out_rows = []
+    for a in names:
+        for b in names:
+            if a == b:
+                continue
+            t = pooled[(a, b)]
+            low, high = wilson_interval(t["wins"], t["episodes"])
+            out_rows.append({
+                "first": a, "second": b, **t, "win_rate": t["wins"] / t["episodes"],
+                "win_rate_low": low, "win_rate_high": high,
+            })  # fmt: skip
+    write_csv(os.path.join(out, "pooled.csv"), out_rows)
+    summary = tournament.markdown(out_rows, names)
+    runner.write_text(os.path.join(out, "pooled.md"), summary)
+    tournament.plot(out_rows, names, os.path.join(out, "pooled.png"))
+    print("pooled over seeds:\n" + summary)
+    return out_rows
+
+
+def write_csv(path: str, rows: list[dict]) -> None:
+    table = io.StringIO()
+    writer = csv.DictWriter(table, fieldnames=list(rows[0]))
+    writer.writeheader()
+    writer.writerows(rows)
+    os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
+    runner.write_text(path, table.getvalue())
+
+
+def metrics(run_dir: str) -> list[dict]:
+    with open(os.path.join(run_dir, "metrics.jsonl")) as f:
+        return [json.loads(line) for line in f]
+
+
+def done(paths: list[str]) -> None:
+    print("wrote:\n" + "\n".join(f"  {p}" for p in paths))
+
+
+def engagement(args: Args, red_run: str, blue_run: str):
+    """(env, params, trajectory) of one episode, seed `args.seed`, of the first seed's output
+    policy of `red_run` (red) against `blue_run`'s (blue), both greedy, formation start."""
+    import jax
+
+    from jaxswarm.rollout import play_episode
+    from jaxswarm.tournament import TournamentConfig, load_entrants
+
+    env, params, _ = load_entrants(TournamentConfig(runs=(red_run, blue_run), references=()))
+    red, blue = (jaxswarm.load_policy(run) for run in (red_run, blue_run))
+    traj = jax.jit(lambda key: play_episode(env, params, red, blue, key))(jax.random.key(args.seed))
+    return env, params, jax.device_get(traj)
+
+
+OUTCOME = {0: "red won", 1: "blue won", -1: "draw", -2: "not over"}
+
+
+def trajectory_rows(env, traj, steps) -> list[dict]:
+    """One row per (step, UAV): camp, position, heading, alive, and whether it caught (Γ = 2)."""
+    rows = []
+    for t in steps:
+        for i in range(env.n_agents):
+            caught = t > 0 and bool((traj.locks[t - 1, i] == 2).any())
+            rows.append({
+                "step": int(t), "uav": i, "camp": "red" if i < env.n_red else "blue",
+                "x": float(traj.states.pos[t, i, 0]), "y": float(traj.states.pos[t, i, 1]),
+                "heading": float(traj.states.heading[t, i]),
+                "alive": bool(traj.states.alive[t, i]), "caught_this_step": caught,
+            })  # fmt: skip
+    return rows
