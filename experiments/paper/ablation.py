@@ -13,14 +13,14 @@ over seeds, 95% Wilson intervals):
     python experiments/paper/ablation.py --profile quick   # --profile paper: 4M steps, 3 seeds
 
 Writes into the results folder's ablation/: `tournament.*` (every seed) and `pooled.csv`,
-`.md`, `.png` (runs pooled over seeds), and prints K = 0 and MFAC against the default.
+`.md`, `.png` (runs pooled over seeds), and prints the default against each variant.
 """
 
 from __future__ import annotations
 
 import os
 
-from common import done, parse, pooled_tournament, train
+from common import parse, pooled_tournament, train
 
 VARIANTS = {
     "smfmarl": ("smfmarl", {}),
@@ -38,16 +38,7 @@ VARIANTS = {
 def main() -> None:
     args = parse(__doc__)
     dirs = train(args, VARIANTS)
-    out = os.path.join(args.folder, "ablation")
-    rows = pooled_tournament(args, dirs, out)
-    for r in rows:
-        if r["first"] == "smfmarl" and r["second"] in ("k0", "mfac", "team-view", "members"):
-            print(
-                f"smfmarl (K = 2) against {r['second']}: {r['wins']} / {r['losses']} / "
-                f"{r['draws']} of {r['episodes']}, win rate {r['win_rate']:.3f} "
-                f"({r['win_rate_low']:.2f}-{r['win_rate_high']:.2f})"
-            )
-    done([os.path.join(out, f) for f in ("pooled.png", "pooled.csv", "pooled.md")])
+    pooled_tournament(args, dirs, os.path.join(args.folder, "ablation"))
 
 
 if __name__ == "__main__":

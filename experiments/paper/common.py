@@ -119,10 +119,11 @@ def train(args: Args, variants: dict[str, tuple[str, dict]]) -> dict[str, str]:
         config = run_config(args, name, algo, changes)
         dirs[name] = config.out
         if os.path.exists(os.path.join(config.out, "final.json")):
-            print(f"[{i + 1}/{len(variants)}] {name}: reusing {config.out}")
+            print(f"[{i + 1}/{len(variants)}] {name}: reusing {config.out}", flush=True)
             continue
         resume = os.path.exists(os.path.join(config.out, "config.json"))
-        print(f"[{i + 1}/{len(variants)}] {name}: {'resuming' if resume else 'training'}")
+        what = "resuming" if resume else "training"
+        print(f"[{i + 1}/{len(variants)}] {name}: {what}", flush=True)
         start = time.perf_counter()
         jaxswarm.run(dataclasses.replace(config, resume=resume))
         print(f"[{i + 1}/{len(variants)}] {name}: {time.perf_counter() - start:.0f} s")
@@ -133,7 +134,8 @@ def pooled_tournament(args: Args, dirs: dict[str, str], out: str) -> list[dict]:
     """Every seed of every run against every other and the reference policies
     (`jaxswarm tournament`, in `out/`), then each pair of runs' results pooled over their
     seeds: one row per ordered pair of entrants (runs by name, and the references), with the
-    Wilson interval of the pooled win rate. Writes `out/pooled.csv`, `.md` and `.png`."""
+    Wilson interval of the pooled win rate. Writes `out/pooled.csv`, `.md` and `.png` and
+    prints the first run's results against each other entrant."""
     from jaxswarm import tournament
     from jaxswarm.evaluate import wilson_interval
 
@@ -171,6 +173,14 @@ def pooled_tournament(args: Args, dirs: dict[str, str], out: str) -> list[dict]:
     runner.write_text(os.path.join(out, "pooled.md"), summary)
     tournament.plot(out_rows, names, os.path.join(out, "pooled.png"))
     print("pooled over seeds:\n" + summary)
+    for r in out_rows:
+        if r["first"] == names[0]:
+            print(
+                f"{names[0]} against {r['second']}: {r['wins']} / {r['losses']} / {r['draws']} "
+                f"of {r['episodes']}, win rate {r['win_rate']:.3f} ({r['win_rate_low']:.2f}-"
+                f"{r['win_rate_high']:.2f}), loss rate {r['losses'] / r['episodes']:.3f}"
+            )
+    done([os.path.join(out, f"pooled.{ext}") for ext in ("png", "csv", "md")])
     return out_rows
 
 

@@ -13,22 +13,13 @@ from __future__ import annotations
 
 import os
 
-from common import ALGORITHMS, done, parse, pooled_tournament, train
+from common import ALGORITHMS, parse, pooled_tournament, train
 
 
 def main() -> None:
     args = parse(__doc__)
     dirs = train(args, ALGORITHMS)
-    out = os.path.join(args.folder, "fig3_tournament")
-    rows = pooled_tournament(args, dirs, out)
-    for r in rows:
-        if r["first"] == "smfmarl":
-            print(
-                f"smfmarl against {r['second']}: wins {r['win_rate']:.3f} "
-                f"({r['win_rate_low']:.2f}-{r['win_rate_high']:.2f}), losses "
-                f"{r['losses'] / r['episodes']:.3f}, draws {r['draws'] / r['episodes']:.3f}"
-            )
-    done([os.path.join(out, f) for f in ("pooled.png", "pooled.csv", "pooled.md")])
+    pooled_tournament(args, dirs, os.path.join(args.folder, "fig3_tournament"))
 
 
 if __name__ == "__main__":
