@@ -90,6 +90,8 @@ class Args:
     """results folder (default: results/<profile>); runs are kept in its runs/."""
     seed: int = 0
     """the first training seed, and the seed of the tournament's and renders' episodes."""
+    jobs: int = 2
+    """training runs at a time, each in its own process (compiling uses one core a run)."""
 
     @property
     def folder(self) -> str:
@@ -101,7 +103,10 @@ class Args:
 
 
 def parse(description: str) -> Args:
-    return tyro.cli(Args, description=description)
+    args = tyro.cli(Args, description=description)
+    if args.jobs < 1:
+        raise SystemExit(f"--jobs must be >= 1, got {args.jobs}")
+    return args
 
 
 def run_config(args: Args, name: str, algo: str, changes: dict | None = None) -> TrainConfig:
@@ -111,22 +116,66 @@ def run_config(args: Args, name: str, algo: str, changes: dict | None = None) ->
     return override(TrainConfig(), {**settings, **(changes or {})})
 
 
+def _train_one(config: TrainConfig) -> float:
+    """One run in a worker process (silent: the parent reports progress); its seconds."""
+    start = time.perf_counter()
+    jaxswarm.run(config, progress=False)
+    return time.perf_counter() - start
+
+
+def _chunks_done(run_dir: str) -> int:
+    try:
+        with open(os.path.join(run_dir, "metrics.jsonl")) as f:
+            return max((json.loads(line)["chunk"] for line in f), default=0)
+    except FileNotFoundError:
+        return 0
+
+
 def train(args: Args, variants: dict[str, tuple[str, dict]]) -> dict[str, str]:
     """Trains each variant {name: (algo, changes)} that the results folder lacks (resuming an
-    interrupted one) and returns {name: run directory}."""
-    dirs = {}
-    for i, (name, (algo, changes)) in enumerate(variants.items()):
+    interrupted one), `args.jobs` runs at a time in worker processes, and returns {name: run
+    directory}. Prints every run's chunks done every 30 seconds."""
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from multiprocessing import get_context
+
+    dirs, todo = {}, {}
+    for name, (algo, changes) in variants.items():
         config = run_config(args, name, algo, changes)
         dirs[name] = config.out
         if os.path.exists(os.path.join(config.out, "final.json")):
-            print(f"[{i + 1}/{len(variants)}] {name}: reusing {config.out}", flush=True)
+            print(f"{name}: reusing {config.out}", flush=True)
             continue
         resume = os.path.exists(os.path.join(config.out, "config.json"))
-        what = "resuming" if resume else "training"
-        print(f"[{i + 1}/{len(variants)}] {name}: {what}", flush=True)
-        start = time.perf_counter()
-        jaxswarm.run(dataclasses.replace(config, resume=resume))
-        print(f"[{i + 1}/{len(variants)}] {name}: {time.perf_counter() - start:.0f} s")
+        todo[name] = dataclasses.replace(config, resume=resume)
+        print(f"{name}: {'resuming' if resume else 'training'} in {config.out}", flush=True)
+    if not todo:
+        return dirs
+    start = time.perf_counter()
+    with ProcessPoolExecutor(args.jobs, mp_context=get_context("spawn")) as pool:
+        running = {pool.submit(_train_one, config): name for name, config in todo.items()}
+        while running:
+            finished, _ = wait(running, timeout=30, return_when=FIRST_COMPLETED)
+            for future in finished:
+                name = running.pop(future)
+                print(f"{name}: done in {future.result():.0f} s", flush=True)
+            elapsed = time.perf_counter() - start
+            steps = {n: c.num_chunks * c.steps_per_chunk * c.num_seeds for n, c in todo.items()}
+            done_steps = sum(
+                steps[n] if n not in running.values()
+                else _chunks_done(c.out) * c.steps_per_chunk * c.num_seeds
+                for n, c in todo.items()
+            )  # fmt: skip
+            rate = done_steps / elapsed
+            eta = f", ETA {(sum(steps.values()) - done_steps) / rate:.0f} s" if rate > 0 else ""
+            chunks = ", ".join(
+                f"{n} {_chunks_done(todo[n].out)}/{todo[n].num_chunks}" for n in running.values()
+            )
+            print(
+                f"[{elapsed:.0f} s] {len(todo) - len(running)}/{len(todo)} runs done, "
+                f"{done_steps:,} of {sum(steps.values()):,} env steps, {rate:.0f} steps/s{eta}"
+                + (f"; chunks {chunks}" if chunks else ""),
+                flush=True,
+            )
     return dirs
 
 
