@@ -12,6 +12,8 @@ over seeds, 95% Wilson intervals):
 
     python experiments/paper/ablation.py --profile quick   # --profile paper: 4M steps, 3 seeds
 
+The quick profile trains one seed a variant (the nine runs' env steps are most of its time).
+
 Writes into the results folder's ablation/: `tournament.*` (every seed) and `pooled.csv`,
 `.md`, `.png` (runs pooled over seeds), and prints the default against each variant.
 """
@@ -20,7 +22,7 @@ from __future__ import annotations
 
 import os
 
-from common import parse, pooled_tournament, train
+from common import PROFILES, parse, pooled_tournament, train
 
 VARIANTS = {
     "smfmarl": ("smfmarl", {}),
@@ -37,7 +39,10 @@ VARIANTS = {
 
 def main() -> None:
     args = parse(__doc__)
-    dirs = train(args, VARIANTS)
+    seeds = {"num_seeds": PROFILES[args.profile]["ablation_seeds"]}
+    dirs = train(
+        args, {name: (algo, {**changes, **seeds}) for name, (algo, changes) in VARIANTS.items()}
+    )
     pooled_tournament(args, dirs, os.path.join(args.folder, "ablation"))
 
 

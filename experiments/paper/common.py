@@ -2,15 +2,17 @@
 of a results folder, the pooled tournament and the CSV writer.
 
 Every script takes `--profile tiny|quick|paper` and `--results DIR` (default `results/<profile>`).
+Compiled programs are kept in `DIR/xla-cache` (JAX's persistent compilation cache): runs of
+one algorithm share their evaluation programs, and a script run again loads what it compiled.
 Runs live in `DIR/runs/<name>`: a script reuses a finished run (its `final.json` exists),
 resumes an interrupted one, and trains a missing one, so the scripts of one profile share
 their runs and each can also be run alone from a clean clone.
 
 - tiny: 3v3 episodes of 40 steps, 2,000 env steps: seconds a run, to try a script (or its
   changes); its numbers mean nothing.
-- quick: 5v5, 60k env steps in 10k-step chunks, two seeds vmapped, 40-episode pairings; runs
-  every script in at most 20 minutes on a 2-core CPU. It checks the pipeline; its numbers are
-  not the paper's experiment.
+- quick: 5v5, 60k env steps in 10k-step chunks, two seeds vmapped (one for the ablation's
+  nine runs), 40-episode pairings; each script runs in at most 20 minutes on a 2-core CPU. It
+  checks the pipeline; its numbers are not the paper's experiment.
 - paper: the paper's scale, 15v15 for 4M env steps (40,000 episodes of 100 steps) with every
   algorithm's defaults, three seeds vmapped, 200-episode pairings; hours per run on a CPU.
 """
@@ -53,6 +55,7 @@ PROFILES = {
             "select.candidates": 2,
         },
         episodes=4,
+        ablation_seeds=1,
     ),
     "quick": dict(
         settings={
@@ -71,8 +74,11 @@ PROFILES = {
             "select.candidates": 2,
         },
         episodes=40,
+        ablation_seeds=1,
     ),
-    "paper": dict(settings={"total_env_steps": 4_000_000, "num_seeds": 3}, episodes=200),
+    "paper": dict(
+        settings={"total_env_steps": 4_000_000, "num_seeds": 3}, episodes=200, ablation_seeds=3
+    ),
 }
 REFERENCES = ("random", "pursuit")
 # the paper's comparison (Fig. 2, 3): SMFMARL and its three baselines, each with its defaults
@@ -106,7 +112,20 @@ def parse(description: str) -> Args:
     args = tyro.cli(Args, description=description)
     if args.jobs < 1:
         raise SystemExit(f"--jobs must be >= 1, got {args.jobs}")
+    use_cache(cache_dir(args))
     return args
+
+
+def cache_dir(args: Args) -> str:
+    return os.path.abspath(os.path.join(args.folder, "xla-cache"))
+
+
+def use_cache(path: str) -> None:
+    """JAX's persistent compilation cache in `path` (this process and its workers)."""
+    import jax
+
+    jax.config.update("jax_compilation_cache_dir", path)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 
 
 def run_config(args: Args, name: str, algo: str, changes: dict | None = None) -> TrainConfig:
@@ -151,7 +170,10 @@ def train(args: Args, variants: dict[str, tuple[str, dict]]) -> dict[str, str]:
     if not todo:
         return dirs
     start = time.perf_counter()
-    with ProcessPoolExecutor(args.jobs, mp_context=get_context("spawn")) as pool:
+    workers = ProcessPoolExecutor(
+        args.jobs, get_context("spawn"), initializer=use_cache, initargs=(cache_dir(args),)
+    )
+    with workers as pool:
         running = {pool.submit(_train_one, config): name for name, config in todo.items()}
         while running:
             finished, _ = wait(running, timeout=30, return_when=FIRST_COMPLETED)
