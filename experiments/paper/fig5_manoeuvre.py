@@ -42,7 +42,10 @@ def main() -> None:
     t, target, lockers = coordinated_step(locks, env.n_red, int(traj.length))
     steps = [s for s in (t - 1, t, t + 1) if 0 <= s <= int(traj.length)]
     involved = [*np.flatnonzero(lockers), target]
-    print(f"step {t}: {lockers.sum()} red UAVs lock blue UAV {target}")
+    if lockers.any():
+        print(f"step {t}: {lockers.sum()} red UAVs lock blue UAV {target}")
+    else:
+        print("no red UAV held a blue one in its cone in this episode: showing its first steps")
     import matplotlib
 
     matplotlib.use("Agg")
@@ -65,8 +68,9 @@ def main() -> None:
         ax.set_title(
             f"t = {s}: {held} red lock blue {target}" + (", caught" if caught else ""), fontsize=9
         )
+    what = "zoomed" if lockers.any() else "zoomed (no red lock in this episode)"
     fig.suptitle(
-        f"Fig. 5: smfmarl (red) against {BASELINE} (blue), steps {steps[0]}-{steps[-1]} zoomed",
+        f"Fig. 5: smfmarl (red) against {BASELINE} (blue), steps {steps[0]}-{steps[-1]} {what}",
         fontsize=11,
     )
     fig.tight_layout()
