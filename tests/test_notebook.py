@@ -1,10 +1,12 @@
-"""The committed notebooks carry their outputs, pictures included. That they run (with the tiny
-config their first cell switches on) is tested in tests/test_runner.py, beside the same tiny
-run."""
+"""The committed notebooks carry their outputs, pictures included, and run with the tiny config
+their first cell switches on: the quick start in tests/test_runner.py, beside the same tiny
+run; the paper notebook here."""
 
 import os
 
 import nbformat
+import pytest
+from nbclient import NotebookClient
 
 PATH = os.path.join(os.path.dirname(__file__), "..", "notebooks", "quickstart.ipynb")
 PAPER = os.path.join(os.path.dirname(__file__), "..", "notebooks", "paper.ipynb")
@@ -31,3 +33,22 @@ def test_the_committed_paper_notebook_shows_its_results():
     assert sum("image/png" in d for d in data) == 4  # curves, tournament, engagement, credit
     text = "".join(out.get("text", "") for out in outputs(nb))
     assert "| smfmarl | — |" in text and "| mfac |" in text  # the tournament's table
+
+
+@pytest.mark.slow
+def test_the_paper_notebook_runs_end_to_end_with_the_tiny_config(tmp_path):
+    """Two tiny runs (SMFMARL and MFAC), the tournament, an engagement and the credit view.
+    It runs beside tests/test_runner.py, on another core, rather than after it."""
+    nb = nbformat.read(PAPER, as_version=4)
+    nb.cells[0].source = "TINY = True"
+    client = NotebookClient(
+        nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}
+    )
+    client.execute()
+    root = tmp_path / "runs" / "paper-notebook-tiny"
+    for name in ("smfmarl/final.json", "mfac/final.json", "tournament/tournament.csv",
+                 "engagement.png", "credit.png"):  # fmt: skip
+        assert (root / name).stat().st_size > 0, name
+    data = [out.get("data", {}) for out in outputs(nb)]
+    assert sum("image/png" in d for d in data) == 4  # curves, tournament, engagement, credit
+    assert "| smfmarl | — |" in "".join(out.get("text", "") for out in outputs(nb))

@@ -1,6 +1,6 @@
 """`jaxswarm.run` end to end on the tiny config: files, selection, resume, a run killed with
 SIGKILL three times, refusals, the same result through Python and through `jaxswarm train`,
-and the notebooks."""
+and the quick-start notebook."""
 
 import json
 import os
@@ -22,7 +22,7 @@ from jaxswarm import runner
 from jaxswarm.checkpoint import Checkpointer
 from jaxswarm.cli import main
 from tests.helpers import tiny_config
-from tests.test_notebook import PAPER, PATH, outputs
+from tests.test_notebook import PATH, outputs
 from tests.tiny import TINY_ARGS
 
 pytestmark = pytest.mark.slow
@@ -279,21 +279,3 @@ def test_the_notebook_runs_end_to_end_with_the_tiny_config(result, tmp_path):
     for name in ("random", "pursuit", "opponent"):
         assert name in text
     assert (tmp_path / "runs" / "notebook-tiny" / "final.json").exists()
-
-
-def test_the_paper_notebook_runs_end_to_end_with_the_tiny_config(result, tmp_path):
-    """Its SMFMARL run is this module's tiny run (programs from the compilation cache); then
-    MFAC, the tournament, an engagement and the credit view."""
-    nb = nbformat.read(PAPER, as_version=4)
-    nb.cells[0].source = "TINY = True"
-    client = NotebookClient(
-        nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}
-    )
-    client.execute()
-    root = tmp_path / "runs" / "paper-notebook-tiny"
-    for name in ("smfmarl/final.json", "mfac/final.json", "tournament/tournament.csv",
-                 "engagement.png", "credit.png"):  # fmt: skip
-        assert (root / name).stat().st_size > 0, name
-    data = [out.get("data", {}) for out in outputs(nb)]
-    assert sum("image/png" in d for d in data) == 4  # curves, tournament, engagement, credit
-    assert "| smfmarl | — |" in "".join(out.get("text", "") for out in outputs(nb))
