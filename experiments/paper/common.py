@@ -1,5 +1,5 @@
-"""What the paper's experiment scripts share: the two profiles, training (or reusing) the runs
-of a results folder, the pooled tournament and the CSV writer.
+"""What the paper's experiment scripts share: the three profiles, training (or reusing) the
+runs of a results folder, the pooled tournament and the CSV writer.
 
 Every script takes `--profile tiny|quick|paper` and `--results DIR` (default `results/<profile>`).
 Compiled programs are kept in `DIR/xla-cache` (JAX's persistent compilation cache): runs of
