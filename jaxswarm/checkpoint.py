@@ -172,20 +172,26 @@ def load_policy(run_dir: str, seed_index: int = 0):
     several seeds holds one policy per seed: `seed_index` picks one.
     """
     config, trainer = _run_trainer(run_dir, seed_index)
+    return trainer.algo.policy, _output_policy(run_dir, config, trainer, seed_index)
+
+
+def _output_policy(run_dir: str, config, trainer, seed_index: int) -> Any:
     like = jax.eval_shape(
         lambda: jax.vmap(lambda k: trainer.algo.policy_params(trainer.algo.init(k)))(
             jax.random.split(jax.random.key(0), config.num_seeds)
         )
     )
     params = _restore_item(run_dir, "policy", like)
-    return trainer.algo.policy, jax.tree.map(lambda x: x[seed_index], params)
+    return jax.tree.map(lambda x: x[seed_index], params)
 
 
 def load_learner(run_dir: str, seed_index: int = 0):
-    """(trainer, algo_state) of one seed's learner at the last checkpoint of a run directory:
-    the algorithm's whole state (critics included), e.g. for `jaxswarm.credit`. Reads the
-    whole train state, replay buffer included."""
+    """(trainer, algo_state, policy_params) of one seed of a run directory: the learner's
+    whole algorithm state (critics included) at the last checkpoint, e.g. for
+    `jaxswarm.credit`, and the run's output policy as `load_policy` reads it. Reads the whole
+    train state, replay buffer included."""
     config, trainer = _run_trainer(run_dir, seed_index)
     keys = jax.random.split(jax.random.key(0), config.num_seeds)
     state = _restore_item(run_dir, "state", jax.eval_shape(jax.vmap(trainer.init), keys))
-    return trainer, jax.tree.map(lambda x: x[seed_index], state.algo)
+    policy = _output_policy(run_dir, config, trainer, seed_index)
+    return trainer, jax.tree.map(lambda x: x[seed_index], state.algo), policy

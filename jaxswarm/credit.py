@@ -13,8 +13,7 @@ step: the attribution the paper's method computes and never shows.
     credit.plot_credit(view, "credit.png")
 
 The critic is the learner's at the run's last checkpoint; the actions are those the run's
-output policy plays in the episode (both as `jaxswarm.load_policy` and `load_learner` read
-them).
+output policy plays in the episode (`checkpoint.load_learner` reads both).
 """
 
 from __future__ import annotations
@@ -114,13 +113,13 @@ def run_credit(
     from jaxswarm.checkpoint import load_learner, load_policy
     from jaxswarm.policies import REFERENCE_POLICIES
 
-    trainer, algo_state = load_learner(run_dir, seed_index)
+    trainer, algo_state, policy_params = load_learner(run_dir, seed_index)
     if trainer.algo.coalition_value is None:
         raise ValueError(
             f"{run_dir} trained {trainer.config.algo}, which has no coalition critic: "
             "the credit view needs an smfmarl run"
         )
-    policy = load_policy(run_dir, seed_index)
+    policy = (trainer.algo.policy, policy_params)
     if opponent in REFERENCE_POLICIES:
         rival = (REFERENCE_POLICIES[opponent], None)
     else:

@@ -77,27 +77,35 @@ def entrant_names(runs: tuple[str, ...]) -> list[str]:
         depth += 1
 
 
-def load_entrants(cfg: TournamentConfig) -> tuple[Any, Any, dict]:
-    """(env, env params, {name: (policy_fn, params)}) of the runs and the reference policies;
-    ValueError naming the first run whose game differs from the first run's."""
-    from jaxswarm.checkpoint import load_policy
+def load_game(runs: tuple[str, ...]) -> tuple[Any, Any, list]:
+    """(env, env params, configs) of the game the runs play; ValueError naming the first run
+    whose game differs from the first run's."""
     from jaxswarm.config import config_from_dict
     from jaxswarm.env import PursuitEvasion
     from jaxswarm.train import env_params
 
     configs = []
-    for run in cfg.runs:
+    for run in runs:
         with open(os.path.join(run, "config.json")) as f:
             configs.append(config_from_dict(json.load(f)))
     first = configs[0].env
-    for run, config in zip(cfg.runs[1:], configs[1:]):
+    for run, config in zip(runs[1:], configs[1:]):
         for field in GAME:
             if getattr(config.env, field) != getattr(first, field):
                 raise ValueError(
                     f"{run} plays another game: env.{field} {getattr(config.env, field)}, "
-                    f"{cfg.runs[0]} has {getattr(first, field)}"
+                    f"{runs[0]} has {getattr(first, field)}"
                 )
     env = PursuitEvasion(first.team_size, first.team_size, first.n_obs, first.n_obs_allies)
+    return env, env_params(configs[0], env), configs
+
+
+def load_entrants(cfg: TournamentConfig) -> tuple[Any, Any, dict]:
+    """(env, env params, {name: (policy_fn, params)}) of the runs and the reference policies;
+    ValueError naming the first run whose game differs from the first run's."""
+    from jaxswarm.checkpoint import load_policy
+
+    env, params, configs = load_game(cfg.runs)
     entrants = {}
     for name, run, config in zip(entrant_names(cfg.runs), cfg.runs, configs):
         if config.num_seeds == 1:
@@ -106,7 +114,7 @@ def load_entrants(cfg: TournamentConfig) -> tuple[Any, Any, dict]:
         for i in range(config.num_seeds):  # a run of vmapped seeds enters once per seed
             entrants[f"{name}/seed{config.seed + i}"] = load_policy(run, i)
     entrants.update({name: (REFERENCE_POLICIES[name], None) for name in cfg.references})
-    return env, env_params(configs[0], env), entrants
+    return env, params, entrants
 
 
 def results_table(counts: dict, names: list[str], episodes: int) -> list[dict]:

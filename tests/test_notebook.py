@@ -12,6 +12,16 @@ PATH = os.path.join(os.path.dirname(__file__), "..", "notebooks", "quickstart.ip
 PAPER = os.path.join(os.path.dirname(__file__), "..", "notebooks", "paper.ipynb")
 
 
+def execute_tiny(path, cwd):
+    """The notebook at `path` executed in `cwd` with its first cell set to `TINY = True`."""
+    nb = nbformat.read(path, as_version=4)
+    nb.cells[0].source = "TINY = True"
+    NotebookClient(
+        nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(cwd)}}
+    ).execute()
+    return nb
+
+
 def outputs(nb, cell_type="code"):
     return [out for cell in nb.cells if cell.cell_type == cell_type for out in cell.outputs]
 
@@ -39,12 +49,7 @@ def test_the_committed_paper_notebook_shows_its_results():
 def test_the_paper_notebook_runs_end_to_end_with_the_tiny_config(tmp_path):
     """Two tiny runs (SMFMARL and MFAC), the tournament, an engagement and the credit view.
     It runs beside tests/test_runner.py, on another core, rather than after it."""
-    nb = nbformat.read(PAPER, as_version=4)
-    nb.cells[0].source = "TINY = True"
-    client = NotebookClient(
-        nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}
-    )
-    client.execute()
+    nb = execute_tiny(PAPER, tmp_path)
     root = tmp_path / "runs" / "paper-notebook-tiny"
     for name in ("smfmarl/final.json", "mfac/final.json", "tournament/tournament.csv",
                  "engagement.png", "credit.png"):  # fmt: skip

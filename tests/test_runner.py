@@ -12,17 +12,15 @@ import sys
 
 import jax
 import jax.numpy as jnp
-import nbformat
 import numpy as np
 import pytest
-from nbclient import NotebookClient
 
 import jaxswarm
 from jaxswarm import runner
 from jaxswarm.checkpoint import Checkpointer
 from jaxswarm.cli import main
 from tests.helpers import tiny_config
-from tests.test_notebook import PATH, outputs
+from tests.test_notebook import PATH, execute_tiny, outputs
 from tests.tiny import TINY_ARGS
 
 pytestmark = pytest.mark.slow
@@ -267,12 +265,7 @@ def test_a_run_directory_is_never_overwritten_and_resumes_only_with_its_config(r
 def test_the_notebook_runs_end_to_end_with_the_tiny_config(result, tmp_path):
     """The notebook's tiny run is this module's: its kernel loads the programs the module
     compiled from the session's compilation cache instead of compiling them again."""
-    nb = nbformat.read(PATH, as_version=4)
-    nb.cells[0].source = "TINY = True"
-    client = NotebookClient(
-        nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}
-    )
-    client.execute()
+    nb = execute_tiny(PATH, tmp_path)
     data = [out.get("data", {}) for out in outputs(nb)]
     assert any("image/png" in d for d in data) and any("image/gif" in d for d in data)
     text = "".join(out.get("text", "") for out in outputs(nb))

@@ -33,49 +33,42 @@ import jaxswarm
 from jaxswarm import runner
 from jaxswarm.config import TrainConfig, override
 
+QUICK = {
+    "total_env_steps": 60_000,
+    "chunk_env_steps": 10_000,
+    "num_seeds": 2,
+    "env.team_size": 5,
+    "env.n_obs": 3,
+    "env.n_obs_allies": 2,
+    "collect.num_envs": 32,
+    "collect.warmup_env_steps": 5_000,
+    "replay.buffer_size": 100_000,
+    "selfplay.interval": 20_000,
+    "select.eval_episodes": 16,
+    "select.final_eval_episodes": 40,
+    "select.candidates": 2,
+}
+TINY = {  # the quick profile, smaller still
+    **QUICK,
+    "total_env_steps": 2_000,
+    "chunk_env_steps": 1_000,
+    "env.team_size": 3,
+    "env.n_obs": 2,
+    "env.n_obs_allies": 1,
+    "env.max_steps": 40,
+    "collect.num_envs": 8,
+    "collect.warmup_env_steps": 200,
+    "replay.buffer_size": 4_000,
+    "replay.batch_size": 16,
+    "replay.updates_per_rollout": 2,
+    "selfplay.interval": 500,
+    "selfplay.pool": 2,
+    "select.eval_episodes": 4,
+    "select.final_eval_episodes": 4,
+}
 PROFILES = {
-    "tiny": dict(
-        settings={
-            "total_env_steps": 2_000,
-            "chunk_env_steps": 1_000,
-            "num_seeds": 2,
-            "env.team_size": 3,
-            "env.n_obs": 2,
-            "env.n_obs_allies": 1,
-            "env.max_steps": 40,
-            "collect.num_envs": 8,
-            "collect.warmup_env_steps": 200,
-            "replay.buffer_size": 4_000,
-            "replay.batch_size": 16,
-            "replay.updates_per_rollout": 2,
-            "selfplay.interval": 500,
-            "selfplay.pool": 2,
-            "select.eval_episodes": 4,
-            "select.final_eval_episodes": 4,
-            "select.candidates": 2,
-        },
-        episodes=4,
-        ablation_seeds=1,
-    ),
-    "quick": dict(
-        settings={
-            "total_env_steps": 60_000,
-            "chunk_env_steps": 10_000,
-            "num_seeds": 2,
-            "env.team_size": 5,
-            "env.n_obs": 3,
-            "env.n_obs_allies": 2,
-            "collect.num_envs": 32,
-            "collect.warmup_env_steps": 5_000,
-            "replay.buffer_size": 100_000,
-            "selfplay.interval": 20_000,
-            "select.eval_episodes": 16,
-            "select.final_eval_episodes": 40,
-            "select.candidates": 2,
-        },
-        episodes=40,
-        ablation_seeds=1,
-    ),
+    "tiny": dict(settings=TINY, episodes=4, ablation_seeds=1),
+    "quick": dict(settings=QUICK, episodes=40, ablation_seeds=1),
     "paper": dict(
         settings={"total_env_steps": 4_000_000, "num_seeds": 3}, episodes=200, ablation_seeds=3
     ),
@@ -279,9 +272,9 @@ def engagement(args: Args, red_run: str, blue_run: str):
     import jax
 
     from jaxswarm.rollout import play_episode
-    from jaxswarm.tournament import TournamentConfig, load_entrants
+    from jaxswarm.tournament import load_game
 
-    env, params, _ = load_entrants(TournamentConfig(runs=(red_run, blue_run), references=()))
+    env, params, _ = load_game((red_run, blue_run))
     red, blue = (jaxswarm.load_policy(run) for run in (red_run, blue_run))
     traj = jax.jit(lambda key: play_episode(env, params, red, blue, key))(jax.random.key(args.seed))
     return env, params, jax.device_get(traj)
