@@ -42,8 +42,12 @@ def _from_saveable(tree: Any, like: Any) -> Any:
 
 
 def _abstract(tree: Any) -> Any:
-    """The saveable layout of `tree`, of arrays or of `jax.ShapeDtypeStruct`s."""
-    return jax.eval_shape(_to_saveable, tree)
+    """The saveable layout of `tree`, of arrays or of `jax.ShapeDtypeStruct`s, placed as
+    `tree`'s arrays are (a sharded run restores onto its devices, whatever it was saved on)."""
+    place = lambda s, x: jax.ShapeDtypeStruct(
+        s.shape, s.dtype, sharding=x.sharding if isinstance(x, jax.Array) else None
+    )
+    return jax.tree.map(place, jax.eval_shape(_to_saveable, tree), tree)
 
 
 class Checkpointer:

@@ -225,6 +225,9 @@ class TrainConfig:
         num_seeds: seeds run at once, vmapped.
         out: the run directory.
         resume: continue the run in `out` from its last checkpoint.
+        devices: devices the run is spread over (0: every device there): whole seeds a
+            device when they divide num_seeds, else data parallel over envs, replay items and
+            each batch (`jaxswarm.sharding`); a run may resume on another count.
         env, collect, replay, selfplay, select: the run's sections (below).
         smfmarl, mfac, maddpg, sqddpg, qmix, mfq, coma, mappo: the algorithms' sections, one
             each: the registry (ALGORITHMS).
@@ -238,6 +241,7 @@ class TrainConfig:
     num_seeds: int = 1
     out: str = "runs/train"
     resume: bool = False
+    devices: int = 0
     env: EnvConfig = dataclasses.field(default_factory=EnvConfig)
     collect: CollectConfig = dataclasses.field(default_factory=CollectConfig)
     replay: ReplayConfig = dataclasses.field(default_factory=ReplayConfig)
@@ -263,6 +267,7 @@ class TrainConfig:
                 (self.chunk_env_steps >= 1, "chunk_env_steps must be >= 1"),
                 (self.checkpoint_every >= 1, "checkpoint_every must be >= 1"),
                 (self.num_seeds >= 1, "num_seeds must be >= 1"),
+                (self.devices >= 0, "devices must be >= 0 (0: every device)"),
                 (
                     self.replay.buffer_size >= 2 * self.steps_per_iteration,
                     "replay.buffer_size must hold one collection phase, 2 * collect.num_envs "

@@ -29,7 +29,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxswarm import opponents, selection
+from jaxswarm import opponents, selection, sharding
 from jaxswarm.checkpoint import Checkpointer
 from jaxswarm.config import TrainConfig, config_from_dict, config_to_dict
 from jaxswarm.evaluate import make_evaluate
@@ -70,15 +70,26 @@ class RunResult:
 
 
 class _Programs:
-    """The compiled functions of a run, each vmapped over seeds."""
+    """The compiled functions of a run, each vmapped over seeds; with a `mesh`, the train
+    state is split over it (`jaxswarm.sharding`)."""
 
-    def __init__(self, trainer: Trainer):
+    def __init__(self, trainer: Trainer, mesh: jax.sharding.Mesh | None = None):
         config, algo = trainer.config, trainer.algo
         how = config.select.score
         ev = lambda n: make_evaluate(trainer.env, trainer.params, algo.policy, n)
         evaluate, final = ev(config.select.eval_episodes), ev(config.select.final_eval_episodes)
-        self.init = jax.jit(jax.vmap(trainer.init))
-        self.chunk = jax.jit(jax.vmap(trainer.chunk))
+        init, chunk = jax.vmap(trainer.init), jax.vmap(trainer.chunk)
+        self.place = lambda state: state  # a restored state onto the devices
+        if mesh is None:
+            self.init, self.chunk = jax.jit(init), jax.jit(chunk)
+        else:
+            sharding.check_divides(config, mesh, algo.on_policy)
+            keys = jax.eval_shape(lambda: jax.random.split(jax.random.key(0), config.num_seeds))
+            shard = sharding.split(config, mesh)
+            placed = sharding.state_shardings(jax.eval_shape(init, keys), mesh, shard)
+            self.init = jax.jit(init, out_shardings=placed)
+            self.chunk = jax.jit(chunk, in_shardings=(placed,), out_shardings=(placed, None))
+            self.place = lambda state: jax.device_put(state, placed)
         self.finite = jax.jit(jax.vmap(_all_finite))  # per seed: every float in the algo state
         self.evaluate = jax.jit(
             jax.vmap(
@@ -137,8 +148,9 @@ def _program_key(config: TrainConfig) -> TrainConfig:
 def _compiled(config: TrainConfig) -> tuple[Trainer, _Programs]:
     """The trainer and programs of a config, built (and so traced and compiled) once a
     process: running a config again, or resuming it, in the same process reuses them."""
-    trainer = make_train(config)
-    return trainer, _Programs(trainer)
+    mesh = sharding.run_mesh(config)
+    trainer = make_train(config, sharding.batch_constraint(mesh, sharding.split(config, mesh)))
+    return trainer, _Programs(trainer, mesh)
 
 
 def run(config: TrainConfig, progress: bool = True, overwrite: bool = False) -> RunResult:
@@ -159,8 +171,8 @@ def run(config: TrainConfig, progress: bool = True, overwrite: bool = False) -> 
         raise ValueError(
             "overwrite and resume exclude each other: one replaces the run, one continues it"
         )
+    trainer, programs = _compiled(_program_key(config))  # builds; compiles at first call
     _open_run_dir(config, overwrite)
-    trainer, programs = _compiled(_program_key(config))
     seeds = np.arange(config.seed, config.seed + config.num_seeds)
     state = programs.init(jax.vmap(jax.random.key)(seeds))
     ckpt = Checkpointer(config.out, keep=2)
@@ -168,6 +180,7 @@ def run(config: TrainConfig, progress: bool = True, overwrite: bool = False) -> 
         start = 0
         if config.resume and ckpt.latest_step() is not None:
             start, state = ckpt.restore(state)
+            state = programs.place(state)
         metrics_path = os.path.join(config.out, "metrics.jsonl")
         _keep_records(metrics_path, start)
         _append_session(config, start)
@@ -285,8 +298,10 @@ def _open_run_dir(config: TrainConfig, overwrite: bool = False) -> None:
             previous = json.load(f)
         previous.pop("resume", None)
         config_from_dict(previous)  # validates the saved file
-        # where the run lives is not part of its config: a moved run directory resumes
-        diff = _differences(previous, json.loads(json.dumps(saved)), skip=("out",))
+        # where the run lives and on how many devices are not part of its config: a moved
+        # run directory resumes, on any devices
+        placement = ("out", "devices")
+        diff = _differences(previous, json.loads(json.dumps(saved)), skip=placement)
         if diff:
             raise ValueError(
                 f"--resume: config differs from the run in {config.out}: {'; '.join(diff)}"

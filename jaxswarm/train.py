@@ -198,11 +198,16 @@ def when(ready: chex.Array, fn: Callable, carry: Any) -> tuple[Any, dict[str, ch
 
 
 def make_learn(
-    config: TrainConfig, env: PursuitEvasion, params: EnvParams, algo: Algorithm, replay: Replay
+    config: TrainConfig,
+    env: PursuitEvasion,
+    params: EnvParams,
+    algo: Algorithm,
+    replay: Replay,
+    constrain: Callable[[TeamBatch], TeamBatch] = lambda batch: batch,
 ):
     """learn(algo_state, buffer, key, progress, ready) -> (algo_state, buffer, metrics):
     `updates_per_rollout` updates on batches from both camps' frames when `ready`, else
-    nothing (zero metrics)."""
+    nothing (zero metrics). `constrain` places each batch (`jaxswarm.sharding`)."""
     half_batch = config.replay.batch_size // 2
     scale = config.env.reward_scale
     observe = jax.vmap(env.observe, in_axes=(0, None))
@@ -214,7 +219,7 @@ def make_learn(
         views = [team_view(env, params, items, obs, next_obs, t, scale) for t in (0, 1)]
         batch = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), *views)
         weights = jnp.concatenate([sample.weights, sample.weights])
-        return batch._replace(weights=weights), sample.indices
+        return constrain(batch._replace(weights=weights)), sample.indices
 
     def learn(algo_state, buffer, key, progress, ready):
         beta = PER_BETA + (1.0 - PER_BETA) * progress
@@ -285,8 +290,11 @@ def make_buffer(config: TrainConfig) -> Replay:
     )
 
 
-def make_train(config: TrainConfig) -> Trainer:
-    """Builds the pure functions of a run; shapes come from `config` (static)."""
+def make_train(
+    config: TrainConfig, constrain: Callable[[TeamBatch], TeamBatch] = lambda batch: batch
+) -> Trainer:
+    """Builds the pure functions of a run; shapes come from `config` (static). `constrain`
+    places each sampled batch: `jaxswarm.sharding.batch_constraint` splits it over devices."""
     n = config.env.team_size
     env = PursuitEvasion(n, n, config.env.n_obs, config.env.n_obs_allies)
     params = env_params(config, env)
@@ -297,7 +305,7 @@ def make_train(config: TrainConfig) -> Trainer:
     if algo.on_policy:
         learn_on_policy = make_learn_on_policy(config, env, params, algo)
     else:
-        learn = make_learn(config, env, params, algo, replay)
+        learn = make_learn(config, env, params, algo, replay, constrain)
     total_steps = config.num_chunks * config.steps_per_chunk
     slots = max(config.select.candidates, 1)
 

@@ -43,8 +43,8 @@ def arm(moment: str) -> None:
 
     if what == "chunk":
 
-        def programs_init(self, trainer):
-            init(self, trainer)
+        def programs_init(self, trainer, *args):
+            init(self, trainer, *args)
             steps = trainer.config.steps_per_chunk
             index = lambda state: int(np.asarray(jax.device_get(state.env_steps))[0]) // steps
             self.chunk = _kill_after(self.chunk, lambda state: index(state) + 1 == int(n))
@@ -55,8 +55,8 @@ def arm(moment: str) -> None:
         Checkpointer.save = _kill_after(save, lambda self, step, *_: step == int(n))
     elif what == "final":
 
-        def programs_init(self, trainer):
-            init(self, trainer)
+        def programs_init(self, trainer, *args):
+            init(self, trainer, *args)
             self.final = _kill_after(self.final, lambda *_: True)
 
         runner._Programs.__init__ = programs_init

@@ -34,6 +34,8 @@ CLI = [
     ),
     ("train --total-env-steps 0", E + "total_env_steps must be >= 1, got 0", 2),
     ("train --num-seeds 0", E + "num_seeds must be >= 1, got 0", 2),
+    ("train --devices -1", E + "devices must be >= 0 (0: every device), got -1", 2),
+    ("train --devices 64", E + "devices: 64 asked for, 1 cpu device(s) here", 2),
     ("train --env.team-size 0", E + "env.team_size must be >= 1, got 0", 2),
     ("train --env.n-obs 20", E + "env.n_obs must be in [1, team_size = 15], got 20", 2),
     (

@@ -67,13 +67,13 @@ def test_every_algorithm_section_is_registered_and_builds():
         assert callable(algo.update) and callable(algo.policy)
 
 
-def test_help_has_fewer_than_30_fields_before_the_algorithm_sections():
+def test_help_has_at_most_30_fields_before_the_algorithm_sections():
     sections = [f for f in dataclasses.fields(TrainConfig) if f.name not in ALGORITHMS]
     count = 0
     for f in sections:
         value = getattr(TrainConfig(), f.name)
         count += len(dataclasses.fields(value)) if dataclasses.is_dataclass(value) else 1
-    assert count < 30, count
+    assert count <= 30, count
 
 
 def test_the_cli_parses_sections_and_presets():

@@ -1,0 +1,101 @@
+"""A run spread over several devices: one 1-D device mesh (`jax.sharding`), axis "data".
+
+The program is the single-device one. `jaxswarm.run` compiles it with the shardings of its
+train state on its inputs and outputs, and one constraint on each sampled batch, and XLA's
+partitioner inserts the collectives. A sharded run therefore computes what the single-device
+run of the same config computes, up to the order of float sums (tests/test_runner.py).
+
+What is split over the D devices (`split`):
+
+- "seeds", when D divides `num_seeds`: each device runs `num_seeds / D` whole seeds,
+  evaluation included: no communication at all.
+- "envs" (data parallel) otherwise: each device steps `num_envs / D` of the envs and holds
+  `1 / D` of the replay buffer's items; each update's batch is split over the devices, every
+  device computes the gradients of its part and the partitioner averages them (an
+  all-reduce) before the one optimiser step. Parameters, optimiser states, the opponent
+  pool and the kept candidates are replicated. Evaluation plays the same episodes on every
+  device.
+
+With one device (a CPU, one GPU) there is no mesh and the programs are the plain ones.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jax
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+from jaxswarm.config import TrainConfig
+
+AXIS = "data"
+
+
+def run_mesh(config: TrainConfig) -> Mesh | None:
+    """The mesh of `config.devices` devices (0: every device), or None for one device;
+    ValueError when there are fewer devices than asked for."""
+    devices = jax.devices()
+    count = config.devices or len(devices)
+    if count > len(devices):
+        raise ValueError(
+            f"devices: {count} asked for, {len(devices)} {jax.default_backend()} device(s) here"
+        )
+    return Mesh(np.array(devices[:count]), (AXIS,)) if count > 1 else None
+
+
+def split(config: TrainConfig, mesh: Mesh | None) -> str | None:
+    """What a run of `config` splits over the mesh: "seeds", "envs", or None (no mesh)."""
+    if mesh is None:
+        return None
+    return "seeds" if config.num_seeds % mesh.size == 0 else "envs"
+
+
+def check_divides(config: TrainConfig, mesh: Mesh, on_policy: bool) -> None:
+    """ValueError, before anything compiles, when a data-parallel run's devices do not divide
+    its envs (and, for the replay algorithms, its batch and buffer items)."""
+    if split(config, mesh) != "envs":
+        return
+    sizes = [("collect.num_envs", config.collect.num_envs)]
+    if not on_policy:  # one item of the buffer holds two team transitions
+        sizes += [
+            ("replay.batch_size", config.replay.batch_size),
+            ("replay.buffer_size / 2", config.replay.buffer_size // 2),
+        ]
+    for name, value in sizes:
+        if value % mesh.size:
+            raise ValueError(
+                f"devices: {mesh.size} devices divide neither num_seeds = {config.num_seeds} "
+                f"nor {name} = {value}"
+            )
+
+
+def _spec(*axes) -> PartitionSpec:
+    return PartitionSpec(*axes)
+
+
+def state_shardings(state: Any, mesh: Mesh, shard: str) -> Any:
+    """NamedShardings for a `TrainState` vmapped over seeds (`state` may hold arrays or
+    `jax.ShapeDtypeStruct`s), split over seeds or envs as `shard` says (`split`)."""
+    on = lambda spec: lambda _: NamedSharding(mesh, spec)
+    if shard == "seeds":
+        return jax.tree.map(on(_spec(AXIS)), state)
+    replicated = jax.tree.map(on(_spec()), state)
+    envs = lambda tree: jax.tree.map(on(_spec(None, AXIS)), tree)  # [seeds, envs, ...]
+    buffer = replicated.buffer
+    if state.buffer != ():  # flashbax's experience: [seeds, 1, capacity, ...]
+        items = jax.tree.map(on(_spec(None, None, AXIS)), state.buffer.experience)
+        buffer = buffer.replace(experience=items)
+    return replicated.replace(env_state=envs(state.env_state), obs=envs(state.obs), buffer=buffer)
+
+
+def batch_constraint(mesh: Mesh | None, shard: str | None):
+    """A function that splits a sampled batch (leading batch axis, inside the vmap over seeds)
+    over the mesh, so that each device computes the gradients of its part; the identity when
+    nothing is split over envs."""
+    if mesh is None or shard != "envs":
+        return lambda batch: batch
+    sharding = NamedSharding(mesh, _spec(AXIS))
+    return lambda batch: jax.lax.with_sharding_constraint(
+        batch, jax.tree.map(lambda _: sharding, batch)
+    )
