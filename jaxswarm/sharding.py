@@ -25,7 +25,8 @@ from typing import Any
 
 import jax
 import numpy as np
-from jax.sharding import Mesh, NamedSharding, PartitionSpec
+from jax.sharding import Mesh, NamedSharding
+from jax.sharding import PartitionSpec as P
 
 from jaxswarm.config import TrainConfig
 
@@ -70,21 +71,17 @@ def check_divides(config: TrainConfig, mesh: Mesh, on_policy: bool) -> None:
             )
 
 
-def _spec(*axes) -> PartitionSpec:
-    return PartitionSpec(*axes)
-
-
 def state_shardings(state: Any, mesh: Mesh, shard: str) -> Any:
     """NamedShardings for a `TrainState` vmapped over seeds (`state` may hold arrays or
     `jax.ShapeDtypeStruct`s), split over seeds or envs as `shard` says (`split`)."""
     on = lambda spec: lambda _: NamedSharding(mesh, spec)
     if shard == "seeds":
-        return jax.tree.map(on(_spec(AXIS)), state)
-    replicated = jax.tree.map(on(_spec()), state)
-    envs = lambda tree: jax.tree.map(on(_spec(None, AXIS)), tree)  # [seeds, envs, ...]
+        return jax.tree.map(on(P(AXIS)), state)
+    replicated = jax.tree.map(on(P()), state)
+    envs = lambda tree: jax.tree.map(on(P(None, AXIS)), tree)  # [seeds, envs, ...]
     buffer = replicated.buffer
-    if state.buffer != ():  # flashbax's experience: [seeds, 1, capacity, ...]
-        items = jax.tree.map(on(_spec(None, None, AXIS)), state.buffer.experience)
+    if hasattr(state.buffer, "experience"):  # flashbax's items: [seeds, 1, capacity, ...]
+        items = jax.tree.map(on(P(None, None, AXIS)), state.buffer.experience)
         buffer = buffer.replace(experience=items)
     return replicated.replace(env_state=envs(state.env_state), obs=envs(state.obs), buffer=buffer)
 
@@ -95,7 +92,7 @@ def batch_constraint(mesh: Mesh | None, shard: str | None):
     nothing is split over envs."""
     if mesh is None or shard != "envs":
         return lambda batch: batch
-    sharding = NamedSharding(mesh, _spec(AXIS))
+    sharding = NamedSharding(mesh, P(AXIS))
     return lambda batch: jax.lax.with_sharding_constraint(
         batch, jax.tree.map(lambda _: sharding, batch)
     )
