@@ -1,6 +1,6 @@
 """`jaxswarm.run` end to end on the tiny config: files, selection, resume, a run killed with
-SIGKILL three times, refusals, the same result through Python and through `jaxswarm train`,
-and the quick-start notebook."""
+SIGKILL three times, the same run on four devices, refusals, the same result through Python
+and through `jaxswarm train`, the quick-start notebook and the GPU benchmark's tiny profile."""
 
 import json
 import os
@@ -317,3 +317,26 @@ def test_the_notebook_runs_end_to_end_with_the_tiny_config(result, tmp_path):
     for name in ("random", "pursuit", "opponent"):
         assert name in text
     assert (tmp_path / "runs" / "notebook-tiny" / "final.json").exists()
+
+
+def test_the_gpu_benchmark_runs_its_tiny_profile_and_writes_its_table(result, tmp_path):
+    """experiments/bench_gpu.py, prepared for one GPU, runs unchanged here with its tiny
+    profile (the fixture's config: its programs come from the session's compilation cache),
+    and writes every part of its table."""
+    out = tmp_path / "bench_gpu.json"
+    proc = subprocess.run(
+        [sys.executable, "experiments/bench_gpu.py", "--profile", "tiny", "--repeats", "1",
+         "--out", str(out)],
+        cwd=ROOT, capture_output=True, text=True, timeout=900,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    table = json.loads(out.read_text())
+    assert table["profile"] == "tiny" and table["backend"] == "cpu" and table["device"]
+    parts = [(r["part"], r["setting"]) for r in table["rows"]]
+    assert parts == [
+        ("env", "2v2, 8 envs"), ("train", "smfmarl, 4 envs"),
+        ("run", "smfmarl, 384 env steps"),
+    ]  # fmt: skip
+    assert all(r["rate"] > 0 for r in table["rows"])
+    assert set(table["rows"][-1]["final_win_rates"]) == {"random", "pursuit", "opponent"}
+    assert proc.stdout.startswith(f"device: {table['device']} (cpu)")
