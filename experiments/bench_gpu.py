@@ -1,6 +1,6 @@
 """One device, one table: env throughput up to 65,536 envs, training throughput, and the wall
 time of a paper-scale run, with the device's name. Written for one GPU; it runs unchanged on
-any device JAX has (`--profile tiny` checks it on a CPU: tests/test_runner.py).
+any device JAX has (`--profile tiny` checks it on a CPU: tests/test_end_to_end.py).
 
     python experiments/bench_gpu.py                       # on a GPU: the full profile
     python experiments/bench_gpu.py --run-env-steps 0 --out bench_gpu.json  # no 4M run

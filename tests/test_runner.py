@@ -1,6 +1,6 @@
 """`jaxswarm.run` end to end on the tiny config: files, selection, resume, a run killed with
-SIGKILL three times, the same run on four devices, refusals, the same result through Python
-and through `jaxswarm train`, the quick-start notebook and the GPU benchmark's tiny profile."""
+SIGKILL three times, the same run on four devices, refusals, and the same result through
+Python and through `jaxswarm train`."""
 
 import json
 import os
@@ -20,7 +20,6 @@ from jaxswarm import runner
 from jaxswarm.checkpoint import Checkpointer
 from jaxswarm.cli import main
 from tests.helpers import tiny_config
-from tests.test_notebook import PATH, execute_tiny, outputs
 from tests.tiny import TINY_ARGS
 
 pytestmark = pytest.mark.slow
@@ -305,38 +304,3 @@ def test_a_run_directory_is_never_overwritten_and_resumes_only_with_its_config(r
         ": checkpoint_every: run 3, given 5; replay.batch_size: run 8, given 16"
     )
     assert (moved / "metrics.jsonl").read_text() == (out / "metrics.jsonl").read_text()
-
-
-def test_the_notebook_runs_end_to_end_with_the_tiny_config(result, tmp_path):
-    """The notebook's tiny run is this module's: its kernel loads the programs the module
-    compiled from the session's compilation cache instead of compiling them again."""
-    nb = execute_tiny(PATH, tmp_path)
-    data = [out.get("data", {}) for out in outputs(nb)]
-    assert any("image/png" in d for d in data) and any("image/gif" in d for d in data)
-    text = "".join(out.get("text", "") for out in outputs(nb))
-    for name in ("random", "pursuit", "opponent"):
-        assert name in text
-    assert (tmp_path / "runs" / "notebook-tiny" / "final.json").exists()
-
-
-def test_the_gpu_benchmark_runs_its_tiny_profile_and_writes_its_table(result, tmp_path):
-    """experiments/bench_gpu.py, prepared for one GPU, runs unchanged here with its tiny
-    profile (the fixture's config: its programs come from the session's compilation cache),
-    and writes every part of its table."""
-    out = tmp_path / "bench_gpu.json"
-    proc = subprocess.run(
-        [sys.executable, "experiments/bench_gpu.py", "--profile", "tiny", "--repeats", "1",
-         "--out", str(out)],
-        cwd=ROOT, capture_output=True, text=True, timeout=900,
-    )  # fmt: skip
-    assert proc.returncode == 0, proc.stderr
-    table = json.loads(out.read_text())
-    assert table["profile"] == "tiny" and table["backend"] == "cpu" and table["device"]
-    parts = [(r["part"], r["setting"]) for r in table["rows"]]
-    assert parts == [
-        ("env", "2v2, 8 envs"), ("train", "smfmarl, 4 envs"),
-        ("run", "smfmarl, 384 env steps"),
-    ]  # fmt: skip
-    assert all(r["rate"] > 0 for r in table["rows"])
-    assert set(table["rows"][-1]["final_win_rates"]) == {"random", "pursuit", "opponent"}
-    assert proc.stdout.startswith(f"device: {table['device']} (cpu)")
