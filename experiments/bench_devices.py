@@ -20,7 +20,6 @@ import os
 import platform
 import subprocess
 import sys
-import time
 
 import tyro
 
@@ -36,28 +35,14 @@ class Args:
 
 def case(devices: int, seeds: int, chunk_env_steps: int, repeats: int) -> dict:
     """One case, in this process (which has `devices` devices)."""
-    import jax
-    import numpy as np
+    from bench_gpu import time_chunk
 
-    from jaxswarm import runner, sharding
-    from jaxswarm.config import TrainConfig
+    from jaxswarm import sharding
+    from jaxswarm.config import TrainConfig, override
 
     config = TrainConfig(devices=devices, num_seeds=seeds, chunk_env_steps=chunk_env_steps)
-    config = dataclasses.replace(
-        config, collect=dataclasses.replace(config.collect, warmup_env_steps=0)
-    )
-    _, programs = runner._compiled(config)
-    state = programs.init(jax.vmap(jax.random.key)(np.arange(seeds)))
-    t0 = time.perf_counter()
-    state, metrics = programs.chunk(state)
-    jax.block_until_ready(metrics)
-    first = time.perf_counter() - t0
-    best = float("inf")
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        state, metrics = programs.chunk(state)
-        jax.block_until_ready(metrics)
-        best = min(best, time.perf_counter() - t0)
+    config = override(config, {"collect.warmup_env_steps": 0})
+    first, best = time_chunk(config, repeats)
     steps = config.steps_per_chunk * seeds
     return {
         "devices": devices,

@@ -85,6 +85,15 @@ def seconds(fn) -> float:
     return time.perf_counter() - t0
 
 
+def time_chunk(config: TrainConfig, repeats: int) -> tuple[float, float]:
+    """(seconds of the first call, compilation included; best seconds of `repeats` more) of
+    the chunk `jaxswarm train` runs for `config`: the runner's programs, over its seeds."""
+    _, programs = runner._compiled(config)
+    state = programs.init(jax.random.split(jax.random.key(0), config.num_seeds))
+    first = seconds(lambda: programs.chunk(state)[1])
+    return first, min(seconds(lambda: programs.chunk(state)[1]) for _ in range(repeats))
+
+
 def main(args: Args) -> list[dict]:
     p = PROFILES[args.profile]
     run_env_steps = p["run_env_steps"] if args.run_env_steps is None else args.run_env_steps
@@ -108,10 +117,7 @@ def main(args: Args) -> list[dict]:
                                     "collect.num_envs": p["train_envs"][0]})  # fmt: skip
     for envs in p["train_envs"]:
         config = override(base, {"collect.num_envs": envs})
-        _, programs = runner._compiled(config)  # the programs `jaxswarm.run` runs
-        state = programs.init(jax.random.split(jax.random.key(0), 1))
-        first = seconds(lambda: programs.chunk(state)[1])  # compiles
-        best = min(seconds(lambda: programs.chunk(state)[1]) for _ in range(args.repeats))
+        first, best = time_chunk(config, args.repeats)
         row("train", f"{config.algo}, {envs:,} envs", config.steps_per_chunk / best,
             "env steps/s", first)  # fmt: skip
     if run_env_steps:

@@ -38,12 +38,11 @@ def placement(config) -> dict:
     _, programs = runner._compiled(runner._program_key(config))
     state = programs.init(jax.vmap(jax.random.key)(np.arange(config.num_seeds)))
     text = programs.chunk.lower(state).compile().as_text()
-    leaf = jax.tree.leaves(state.buffer.experience)[0] if state.buffer != () else None
     return (
         {
             "devices": len(state.obs.sharding.device_set),
             "obs": shard_shapes(state.obs),
-            "buffer_items": shard_shapes(leaf) if leaf is not None else None,
+            "buffer_items": shard_shapes(jax.tree.leaves(state.buffer.experience)[0]),
             "params": shard_shapes(jax.tree.leaves(state.algo)[0]),
             "all_reduce": "all-reduce" in text,
         },
