@@ -35,7 +35,8 @@ def _from_saveable(tree: Any, like: Any) -> Any:
     compiled programs (and the persistent compilation cache) of a fresh one."""
 
     def restore(x, ref):
-        x = jnp.asarray(np.asarray(x))
+        if x.is_fully_addressable:  # an array over several processes stays where it is
+            x = jnp.asarray(np.asarray(x))
         return jax.random.wrap_key_data(x) if _is_key(ref) else x
 
     return jax.tree.map(restore, tree, like)

@@ -111,10 +111,13 @@ def render(cfg: RenderConfig) -> dict:
 
 
 def train(args) -> dict:
-    """`jaxswarm train`: the run of a config (`jaxswarm.run`); returns its final.json."""
+    """`jaxswarm train`: the run of a config (`jaxswarm.run`), over several processes when a
+    coordinator is given (`jaxswarm.sharding.initialize`); returns its final.json."""
+    from jaxswarm import sharding
     from jaxswarm.runner import run
 
-    config, overwrite = args
+    config, overwrite, processes = args
+    sharding.initialize(*processes)
     return run(config, overwrite=overwrite).final
 
 
@@ -134,7 +137,8 @@ def parse_train_args(args: list[str]):
     description = (
         f"Train by self-play (preset {name}; --preset default or paper, see jaxswarm.presets). "
         "Writes config.json, sessions.jsonl, metrics.jsonl, curves.png, final.json and "
-        "checkpoints/ to --out; --overwrite replaces a run there (those files only)."
+        "checkpoints/ to --out; --overwrite replaces a run there (those files only); --coordinator "
+        "HOST:PORT --num-processes N --process-id I run it as one of N processes."
     )
     return tyro.cli(
         type(base), default=base, args=rest, prog="jaxswarm train", description=description
@@ -142,12 +146,24 @@ def parse_train_args(args: list[str]):
 
 
 def parse_train_command(args: list[str]):
-    """(config, overwrite) of `jaxswarm train ARGS`: `--overwrite` replaces a run in `--out`
-    (`jaxswarm.run`'s `overwrite`; how to start, not part of the run's config)."""
+    """(config, overwrite, (coordinator, num_processes, process_id)) of `jaxswarm train ARGS`.
+
+    How to start, not part of the run's config: `--overwrite` replaces a run in `--out`
+    (`jaxswarm.run`'s `overwrite`); `--coordinator HOST:PORT --num-processes N --process-id I`
+    make this process one of the N of a run over several hosts (docs/design.md, "Several
+    devices").
+    """
     parser = argparse.ArgumentParser(add_help=False, allow_abbrev=False, exit_on_error=False)
     parser.add_argument("--overwrite", action="store_true")
-    known, rest = parser.parse_known_args(args)
-    return parse_train_args(rest), known.overwrite
+    parser.add_argument("--coordinator")
+    parser.add_argument("--num-processes", type=int)
+    parser.add_argument("--process-id", type=int)
+    try:
+        known, rest = parser.parse_known_args(args)
+    except argparse.ArgumentError as err:
+        raise ValueError(str(err)) from None
+    processes = (known.coordinator, known.num_processes, known.process_id)
+    return parse_train_args(rest), known.overwrite, processes
 
 
 def parse_render_args(args: list[str]) -> RenderConfig:

@@ -173,6 +173,7 @@ def run(config: TrainConfig, progress: bool = True, overwrite: bool = False) -> 
         )
     trainer, programs = _compiled(_program_key(config))  # builds; compiles at first call
     _open_run_dir(config, overwrite)
+    progress = progress and sharding.is_writer()
     seeds = np.arange(config.seed, config.seed + config.num_seeds)
     state = programs.init(jax.vmap(jax.random.key)(seeds))
     ckpt = Checkpointer(config.out, keep=2)
@@ -182,8 +183,9 @@ def run(config: TrainConfig, progress: bool = True, overwrite: bool = False) -> 
             start, state = ckpt.restore(state)
             state = programs.place(state)
         metrics_path = os.path.join(config.out, "metrics.jsonl")
-        _keep_records(metrics_path, start)
-        _append_session(config, start)
+        if sharding.is_writer():
+            _keep_records(metrics_path, start)
+            _append_session(config, start)
         if progress:
             print(_header(config, state, start))
         state, reselected, seconds = _loop(config, programs, ckpt, state, start, progress)
@@ -193,7 +195,8 @@ def run(config: TrainConfig, progress: bool = True, overwrite: bool = False) -> 
         ckpt.close()
     from jaxswarm.plots import plot_curves
 
-    plot_curves(metrics_path, os.path.join(config.out, "curves.png"))
+    if sharding.is_writer():
+        plot_curves(metrics_path, os.path.join(config.out, "curves.png"))
     if progress:
         print(_summary(config, final))
     return RunResult(config, final, state, programs.output(state), trainer.algo.policy)
@@ -221,7 +224,7 @@ def _loop(config, programs: _Programs, ckpt: Checkpointer, state, start: int, pr
     for c in range(start, config.num_chunks):
         t0 = time.perf_counter()
         state, metrics = programs.chunk(state)
-        metrics = jax.device_get(metrics)
+        metrics = sharding.to_host(metrics)
         t_chunk = time.perf_counter() - t0
         keys = jax.random.split(jax.random.fold_in(eval_key, c), seeds)
         ev = programs.evaluate(state.algo, state.opponents, keys)
@@ -231,9 +234,11 @@ def _loop(config, programs: _Programs, ckpt: Checkpointer, state, start: int, pr
                 # before the last checkpoint, so that it holds the re-selected order
                 cands, *reselected = programs.reselect(state.candidates, reselect_keys)
                 state = state.replace(candidates=cands)
-        ev = jax.device_get(ev)
-        _append_records(config, c + 1, t_chunk, metrics, ev, state)
-        diverged = _non_finite(config, metrics, np.asarray(programs.finite(state.algo)))
+        ev = sharding.to_host(ev)
+        best = sharding.to_host(state.candidates.chunk[:, 0]) if config.select.candidates else None
+        if sharding.is_writer():
+            _append_records(config, c + 1, t_chunk, metrics, ev, best)
+        diverged = _non_finite(config, metrics, sharding.to_host(programs.finite(state.algo)))
         if diverged:  # no checkpoint of this state: the last one written stays the latest
             bar.close()
             ckpt.wait()
@@ -255,33 +260,36 @@ def _loop(config, programs: _Programs, ckpt: Checkpointer, state, start: int, pr
 def _finish(config, trainer, programs: _Programs, state, reselected, seconds: float) -> dict:
     """The final evaluation and `final.json` (its contents are returned)."""
     keys = _stream_keys(config, FINAL_STREAM)
-    score = lambda p: _jsonable(jax.device_get(programs.final(p, state.opponents, keys)))
+    host = sharding.to_host
+    score = lambda p: _jsonable(host(programs.final(p, state.opponents, keys)))
     final = {
-        "env_steps": int(np.asarray(state.env_steps)[0]),
-        "updates": int(np.asarray(state.updates)[0]),
+        "env_steps": int(host(state.env_steps)[0]),
+        "updates": int(host(state.updates)[0]),
         "seconds_this_session": seconds,
         "eval_episodes": config.select.final_eval_episodes,
         "seeds": list(range(config.seed, config.seed + config.num_seeds)),
         "eval": score(programs.output(state)),
     }
-    cands = state.candidates
+    chunks, chunk_scores = host((state.candidates.chunk, state.candidates.score))
     if config.select.candidates:
         # what selection changed: the last chunk's policy on the same episodes
-        final["output_chunk"] = np.asarray(cands.chunk)[:, 0].tolist()
+        final["output_chunk"] = chunks[:, 0].tolist()
         final["eval_last_policy"] = score(jax.vmap(trainer.policy)(state))
     if config.select.candidates > 1:
         if reselected is None:  # resumed after the last checkpoint: the same episodes again
-            _, *reselected = programs.reselect(cands, _stream_keys(config, RESELECT_STREAM))
-        scores, rates = reselected
+            keys = _stream_keys(config, RESELECT_STREAM)
+            _, *reselected = programs.reselect(state.candidates, keys)
+        scores, rates = host(reselected)
         final["candidates"] = {  # per seed, in the re-selection's order
-            "chunks": np.asarray(cands.chunk).tolist(),
-            "chunk_scores": np.asarray(cands.score).tolist(),
+            "chunks": chunks.tolist(),
+            "chunk_scores": chunk_scores.tolist(),
             "score": config.select.score,
             "reselect_episodes": config.select.final_eval_episodes,
             "reselect_scores": np.asarray(scores).tolist(),
-            "reselect_win_rates": _jsonable(jax.device_get(rates)),
+            "reselect_win_rates": _jsonable(rates),
         }
-    write_json(os.path.join(config.out, "final.json"), final)
+    if sharding.is_writer():
+        write_json(os.path.join(config.out, "final.json"), final)
     return final
 
 
@@ -306,15 +314,18 @@ def _open_run_dir(config: TrainConfig, overwrite: bool = False) -> None:
             raise ValueError(
                 f"--resume: config differs from the run in {config.out}: {'; '.join(diff)}"
             )
-    elif overwrite:
-        _delete_run(config.out)
-    elif any(os.path.exists(os.path.join(config.out, name)) for name in FILES):
+    elif not overwrite and any(os.path.exists(os.path.join(config.out, name)) for name in FILES):
         raise FileExistsError(
             f"{config.out} already holds a run: pass --resume to continue it, --overwrite to "
             "replace it, or another --out"
         )
-    os.makedirs(config.out, exist_ok=True)
-    write_json(path, saved)
+    sharding.barrier(f"checked {config.out}")  # every process, before process 0 writes
+    if sharding.is_writer():
+        if overwrite:
+            _delete_run(config.out)
+        os.makedirs(config.out, exist_ok=True)
+        write_json(path, saved)
+    sharding.barrier(f"opened {config.out}")
 
 
 def session_record(start_chunk: int = 0) -> dict:
@@ -391,16 +402,17 @@ def _differences(run: dict, given: dict, prefix: str = "", skip: tuple = ()) -> 
     return diff
 
 
-def _append_records(config, chunk: int, seconds: float, metrics, ev, state) -> None:
-    """One metrics.jsonl line per seed for this chunk."""
+def _append_records(config, chunk: int, seconds: float, metrics, ev, best) -> None:
+    """One metrics.jsonl line per seed for this chunk (`best`: each seed's best-scored
+    candidate's chunk, or None without candidates)."""
     lines = []
     for i, seed in enumerate(range(config.seed, config.seed + config.num_seeds)):
         record = {"chunk": chunk, "seed": seed, "train_seconds": seconds}
         record.update(_jsonable(_seed_slice(metrics, i)))
         for name, res in _jsonable(_seed_slice(ev, i)).items():
             record.update({f"eval_{name}_{k}": v for k, v in res.items()})
-        if config.select.candidates:
-            record["best_chunk"] = int(np.asarray(state.candidates.chunk)[i, 0])
+        if best is not None:
+            record["best_chunk"] = int(best[i])
         lines.append(json.dumps(record) + "\n")
     with open(os.path.join(config.out, "metrics.jsonl"), "a") as f:
         f.writelines(lines)

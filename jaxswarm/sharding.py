@@ -17,14 +17,22 @@ What is split over the D devices (`split`):
   device.
 
 With one device (a CPU, one GPU) there is no mesh and the programs are the plain ones.
+
+Several hosts (`initialize`, `jax.distributed`): every process runs the same run, the mesh
+spans every process's devices, each process steps the envs and holds the buffer items of its
+own devices, and the processes meet in the same collectives. Process 0 writes the run's files;
+every process writes its part of each checkpoint, so `--out` must be a directory all of them
+share.
 """
 
 from __future__ import annotations
 
+import os
 from typing import Any
 
 import jax
 import numpy as np
+from jax.experimental import multihost_utils
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
@@ -33,14 +41,68 @@ from jaxswarm.config import TrainConfig
 AXIS = "data"
 
 
+def initialize(
+    coordinator: str | None = None, num_processes: int | None = None, process_id: int | None = None
+) -> bool:
+    """Joins this process to a run over several processes (`jax.distributed.initialize`) when
+    a coordinator is given, here or as JAX_COORDINATOR_ADDRESS; the process count and this
+    process's id come from here, JAX_NUM_PROCESSES and JAX_PROCESS_ID, or (left unset) JAX's
+    cluster detection (Slurm, Open MPI, Cloud TPU). Call it before any other JAX call.
+    Returns whether it joined; ValueError for a process count without an id (or an id
+    without a count), or an id out of range."""
+    coordinator = coordinator or os.environ.get("JAX_COORDINATOR_ADDRESS")
+    if not coordinator:
+        return False
+    from_env = lambda name: int(os.environ[name]) if os.environ.get(name) else None
+    num_processes = num_processes if num_processes is not None else from_env("JAX_NUM_PROCESSES")
+    process_id = process_id if process_id is not None else from_env("JAX_PROCESS_ID")
+    if (num_processes is None) != (process_id is None):
+        raise ValueError("distributed: give both the process count and this process's id")
+    if num_processes is not None and not 0 <= process_id < num_processes:
+        raise ValueError(
+            f"distributed: process id {process_id} not in [0, num_processes = {num_processes})"
+        )
+    jax.distributed.initialize(coordinator, num_processes, process_id)
+    return True
+
+
+def is_writer() -> bool:
+    """Whether this process writes the run's files (process 0; the only one of most runs)."""
+    return jax.process_index() == 0
+
+
+def barrier(name: str) -> None:
+    """Waits for every process of the run to get here (nothing with one process)."""
+    if jax.process_count() > 1:
+        multihost_utils.sync_global_devices(name)
+
+
+def to_host(tree: Any) -> Any:
+    """NumPy copies of a tree of arrays; an array split over several processes is gathered
+    from all of them (every process gets all of it)."""
+
+    def get(x):
+        if isinstance(x, jax.Array) and not x.is_fully_addressable:
+            return multihost_utils.process_allgather(x, tiled=True)
+        return np.asarray(jax.device_get(x))
+
+    return jax.tree.map(get, tree)
+
+
 def run_mesh(config: TrainConfig) -> Mesh | None:
     """The mesh of `config.devices` devices (0: every device), or None for one device;
-    ValueError when there are fewer devices than asked for."""
+    ValueError when there are fewer devices than asked for, or, over several processes, fewer
+    than all of them."""
     devices = jax.devices()
     count = config.devices or len(devices)
     if count > len(devices):
         raise ValueError(
             f"devices: {count} asked for, {len(devices)} {jax.default_backend()} device(s) here"
+        )
+    if jax.process_count() > 1 and count != len(devices):
+        raise ValueError(
+            f"devices: a run over {jax.process_count()} processes uses all their "
+            f"{len(devices)} devices, not {count}"
         )
     return Mesh(np.array(devices[:count]), (AXIS,)) if count > 1 else None
 

@@ -1,8 +1,11 @@
-"""The tiny run on four (fake CPU) devices, for tests/test_runner.py.
+"""The tiny run on four (fake CPU) devices and over two processes, for tests/test_runner.py.
 
     python -m tests.sharded_run OUT
 
-Sets `--xla_force_host_platform_device_count=4` before JAX starts, then writes into OUT:
+Starts `processes/`: `jaxswarm train` of the tiny run as two processes of one CPU device each,
+joined by `jax.distributed` on localhost (`--coordinator`), data parallel over the two. Then
+sets `--xla_force_host_platform_device_count=4` before JAX starts in this process and writes
+into OUT:
 - `envs/`: `jaxswarm train` of the tiny run, data parallel over the 4 devices (the CLI);
 - `resumed/`: a copy of it from its chunk-3 checkpoint, resumed on the 4 devices;
 - `placement.json`: how the envs run's train state lies on the devices, whether its compiled
@@ -12,11 +15,12 @@ Sets `--xla_force_host_platform_device_count=4` before JAX starts, then writes i
 
 import os
 import shutil
+import socket
+import subprocess
 import sys
 
-os.environ["XLA_FLAGS"] = (
-    os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=4"
-).strip()
+_FLAGS = os.environ.get("XLA_FLAGS", "")  # the two processes': one device each
+os.environ["XLA_FLAGS"] = (_FLAGS + " --xla_force_host_platform_device_count=4").strip()
 
 import json  # noqa: E402
 
@@ -51,7 +55,29 @@ def placement(config) -> dict:
     )
 
 
+def start_processes(out: str, count: int = 2) -> list[subprocess.Popen]:
+    """`jaxswarm train` of the tiny run into `out` as `count` processes on this host, each
+    writing its terminal output to `out`.I.log."""
+    with socket.socket() as s:  # a free port for the coordinator
+        s.bind(("localhost", 0))
+        port = s.getsockname()[1]
+    env = {**os.environ, "XLA_FLAGS": _FLAGS}
+    args = [*TINY_ARGS, "--checkpoint-every", "3", "--out", out]
+    cluster = ["--coordinator", f"localhost:{port}", "--num-processes", str(count)]
+    processes = []
+    for i in range(count):
+        with open(f"{out}.{i}.log", "w") as log:
+            command = [sys.executable, "-m", "jaxswarm", "train", *args, *cluster]
+            processes.append(
+                subprocess.Popen(
+                    [*command, "--process-id", str(i)], env=env, stdout=log, stderr=log
+                )
+            )
+    return processes
+
+
 def main_(out: str) -> None:
+    processes = start_processes(os.path.join(out, "processes"))
     envs, resumed = os.path.join(out, "envs"), os.path.join(out, "resumed")
     args = [*TINY_ARGS, "--checkpoint-every", "3", "--devices", "4"]
     assert main(["train", *args, "--out", envs]) == 0
@@ -69,8 +95,13 @@ def main_(out: str) -> None:
         refused = None
     except ValueError as err:
         refused = str(err)
+    codes = [p.wait(timeout=900) for p in processes]
+    for i, code in enumerate(codes):
+        if code:
+            with open(os.path.join(out, f"processes.{i}.log")) as f:
+                print(f.read()[-3000:], file=sys.stderr)
     with open(os.path.join(out, "placement.json"), "w") as f:
-        json.dump({"envs": record, "seeds": seeds, "refused": refused}, f)
+        json.dump({"envs": record, "seeds": seeds, "refused": refused, "processes": codes}, f)
 
 
 if __name__ == "__main__":

@@ -36,6 +36,21 @@ CLI = [
     ("train --num-seeds 0", E + "num_seeds must be >= 1, got 0", 2),
     ("train --devices -1", E + "devices must be >= 0 (0: every device), got -1", 2),
     ("train --devices 64", E + "devices: 64 asked for, 1 cpu device(s) here", 2),
+    (
+        "train --coordinator localhost:1234 --process-id 1",
+        E + "distributed: give both the process count and this process's id",
+        2,
+    ),
+    (
+        "train --coordinator localhost:1234 --num-processes 2 --process-id 2",
+        E + "distributed: process id 2 not in [0, num_processes = 2)",
+        2,
+    ),
+    (
+        "train --num-processes two",
+        E + "argument --num-processes: invalid int value: 'two'",
+        2,
+    ),
     ("train --env.team-size 0", E + "env.team_size must be >= 1, got 0", 2),
     ("train --env.n-obs 20", E + "env.n_obs must be in [1, team_size = 15], got 20", 2),
     (

@@ -186,12 +186,13 @@ def test_a_run_killed_three_times_resumes_to_the_uninterrupted_result(result, tm
         np.testing.assert_array_equal(np.asarray(raw(a)), np.asarray(raw(b)))
 
 
-def test_a_run_on_four_devices_is_the_one_device_run(result, tmp_path):
+def test_a_run_on_four_devices_or_two_processes_is_the_one_device_run(result, tmp_path):
     """`jaxswarm train --devices 4` (tests/sharded_run.py, four fake CPU devices): envs,
     replay items and each batch split over the devices, gradients averaged across them, and
-    the metrics, final.json and checkpoints of the fixture's one-device run; a resumed sharded
-    run ends the same; a sharded checkpoint restores on one device; two seeds on two devices
-    train as on one; a batch the devices cannot split is refused."""
+    the metrics, final.json and checkpoints of the fixture's one-device run; so does the run
+    over two processes (`--coordinator`, `jax.distributed`); a resumed sharded run ends the
+    same; a sharded checkpoint restores on one device; two seeds on two devices train as on
+    one; a batch the devices cannot split is refused."""
     whole, config, res = result
     proc = subprocess.run(
         [sys.executable, "-m", "tests.sharded_run", str(tmp_path)],
@@ -206,19 +207,21 @@ def test_a_run_on_four_devices_is_the_one_device_run(result, tmp_path):
     assert len({tuple(s) for s in envs["params"]}) == 1 and len(envs["params"]) == 4
 
     close = lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
-    for run in ("envs", "resumed"):
+    assert placed["processes"] == [0, 0]  # both processes of the two-process run exited 0
+    for run in ("envs", "resumed", "processes"):
         records, expected = untimed_records(tmp_path / run), untimed_records(whole)
         assert [sorted(r) for r in records] == [sorted(r) for r in expected]
         for got, want in zip(records, expected):
             close([got[k] for k in sorted(got)], [want[k] for k in sorted(want)])
         final = lambda r: without_timing(json.loads((r / "final.json").read_text()))
         assert final(tmp_path / run)["eval"] == final(whole)["eval"], run
-    ckpt = Checkpointer(str(tmp_path / "envs"))
-    step, state = ckpt.restore(res.state)  # saved from 4 devices, restored on one
-    ckpt.close()
-    assert step == 4 and state.obs.sharding.device_set == res.state.obs.sharding.device_set
-    for a, b in zip(jax.tree.leaves(state.algo), jax.tree.leaves(res.state.algo), strict=True):
-        close(np.asarray(a), np.asarray(b))
+    for run in ("envs", "processes"):  # saved from 4 devices or 2 processes, restored on one
+        ckpt = Checkpointer(str(tmp_path / run))
+        step, state = ckpt.restore(res.state)
+        ckpt.close()
+        assert step == 4 and state.obs.sharding.device_set == res.state.obs.sharding.device_set
+        for a, b in zip(jax.tree.leaves(state.algo), jax.tree.leaves(res.state.algo), strict=True):
+            close(np.asarray(a), np.asarray(b))
 
     seeds = placed["seeds"]
     assert seeds["devices"] == 2 and not seeds["all_reduce"]  # a seed a device, nothing shared

@@ -17,18 +17,20 @@ from typing import Any
 import chex
 import jax
 import jax.numpy as jnp
+import numpy as np
 import optax
 from flax import struct
 
 from jaxswarm.algos.base import AlgorithmConfig
 
 NUM_ACTIONS = 9
-GRID = jnp.array([(x, y) for x in (-1.0, 0.0, 1.0) for y in (-1.0, 0.0, 1.0)])  # [9, 2]
+# [9, 2]; NumPy, so that importing jaxswarm starts no JAX backend (`sharding.initialize`)
+GRID = np.array([(x, y) for x in (-1.0, 0.0, 1.0) for y in (-1.0, 0.0, 1.0)], np.float32)
 
 
 def to_action(index: chex.Array) -> chex.Array:
     """f32[..., 2]: the grid action of each index i32[...]."""
-    return GRID[index]
+    return jnp.asarray(GRID)[index]
 
 
 def to_index(actions: chex.Array) -> chex.Array:
