@@ -143,5 +143,19 @@ def play_episodes(
         jnp.full(size, -2, jnp.int32),
         jnp.zeros(size, jnp.int32),
     )
-    (_, _, _, winner, length), _ = jax.lax.scan(body, init, step_keys)
+    (_, _, _, winner, length), _ = jax.lax.scan(body, _varying(init, first), step_keys)
     return winner.reshape(n_pairs, per_pair), length.reshape(n_pairs, per_pair)
+
+
+def _varying(tree: Any, keys: chex.Array) -> Any:
+    """`tree`, unchanged in value, made to depend on `keys` (one per leading entry): under an
+    outer vmap (over seeds) every leaf of a scan's carry is then batched from the start, so
+    the scan's batching rule batches the loop body once instead of once more for each leaf
+    the body makes batched (tracing, not running, is most of a small run's start)."""
+    zero = (jax.random.key_data(keys)[..., 0] & 0).astype(jnp.int32)  # i32[size], all 0
+
+    def vary(x):
+        z = zero.reshape(zero.shape + (1,) * (x.ndim - 1))
+        return x | z.astype(bool) if x.dtype == bool else x + z.astype(x.dtype)
+
+    return jax.tree.map(vary, tree)
