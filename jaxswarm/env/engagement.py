@@ -9,11 +9,12 @@ import jax.numpy as jnp
 from jaxswarm.env.geometry import PairTable
 from jaxswarm.env.types import EnvParams
 
-# Every random number of a step is drawn as 16 bits (two per 32-bit word of one threefry
-# call): capture uniforms u = k / 2**16 (at catch_threshold = 0.8 the capture probability is
-# 13107/65536 = 0.199997 instead of 0.2), and noise normals by inverse CDF at the midpoints
-# (k + 1/2) / 2**16, which bounds them to |z| <= 4.33. Half the bits of 32-bit draws, and
-# the costliest part of a step on CPU.
+# Every random number of a step has 16 bits: the noise normals come from one threefry draw
+# (two per 32-bit word) by inverse CDF at the midpoints (k + 1/2) / 2**16, which bounds them to
+# |z| <= 4.33; the capture uniforms u = k / 2**16 from a hash of each pair keyed by the same
+# draw (`neighbours.pair_uniforms`; at catch_threshold = 0.8 the capture probability is
+# 13107/65536 = 0.199997 instead of 0.2). Drawing random bits is the costliest part of a
+# step on CPU.
 RANDOM_BITS = 16
 _HALF = float(2**RANDOM_BITS)
 
@@ -49,15 +50,16 @@ def random_halves(key: chex.PRNGKey, count: int) -> chex.Array:
     return halves.astype(jnp.float32)
 
 
-def step_draws(key: chex.PRNGKey, n_agents: int, n_pairs: int) -> tuple[chex.Array, chex.Array]:
-    """All random numbers of one step from a single bit draw.
+def step_draws(key: chex.PRNGKey, n_agents: int) -> tuple[chex.Array, chex.Array]:
+    """The random numbers of one step from a single bit draw.
 
     Returns:
-        (z f32[n_agents, 3] standard normals for η_x, η_y, η_ψ; u f32[n_pairs] capture uniforms
-        in [0, 1)), both at `RANDOM_BITS` resolution.
+        (z f32[n_agents, 3] standard normals for η_x, η_y, η_ψ at `RANDOM_BITS` resolution;
+        seed u32[2], which keys each pair's capture uniform: `neighbours.pair_uniforms`).
     """
     n_normal = 3 * n_agents
-    halves = random_halves(key, n_normal + n_pairs)
+    halves = random_halves(key, n_normal + 4)
     unit = (halves[:n_normal] + 0.5) * (1.0 / _HALF)  # in (0, 1)
     z = jnp.sqrt(2.0).astype(jnp.float32) * jax.lax.erf_inv(2.0 * unit - 1.0)
-    return z.reshape(n_agents, 3), halves[n_normal:] * (1.0 / _HALF)
+    words = halves[n_normal:].astype(jnp.uint32)
+    return z.reshape(n_agents, 3), words[:2] << 16 | words[2:]

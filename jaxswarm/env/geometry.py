@@ -35,9 +35,13 @@ def pair_table(pos_obs: chex.Array, dir_obs: chex.Array, pos_tgt: chex.Array) ->
     dx = pos_tgt[None, :, 0] - pos_obs[:, None, 0]
     dy = pos_tgt[None, :, 1] - pos_obs[:, None, 1]
     dist = jnp.sqrt(dx * dx + dy * dy)
-    along = dir_obs[:, None, 0] * dx + dir_obs[:, None, 1] * dy
-    cos_aspect = jnp.clip(along / jnp.maximum(dist, _EPS), -1.0, 1.0)
+    cos_aspect = cosine(dir_obs[:, None, 0] * dx + dir_obs[:, None, 1] * dy, dist)
     return PairTable(dx, dy, dist, cos_aspect)
+
+
+def cosine(along: chex.Array, dist: chex.Array) -> chex.Array:
+    """cos φ from the projection of Δr⃗ on the observer's heading and |Δr⃗|; 0 at |Δr⃗| = 0."""
+    return jnp.clip(along / jnp.maximum(dist, _EPS), -1.0, 1.0)
 
 
 # Abramowitz & Stegun 4.4.46: arccos(x) = sqrt(1 - x) * P(x) on [0, 1], |error| <= 2e-8 in
@@ -65,8 +69,7 @@ def cross_tables(
     """
     ab = pair_table(pos_a, dir_a, pos_b)
     dx, dy, dist = -ab.dx.T, -ab.dy.T, ab.dist.T
-    along = dir_b[:, None, 0] * dx + dir_b[:, None, 1] * dy
-    cos_aspect = jnp.clip(along / jnp.maximum(dist, _EPS), -1.0, 1.0)
+    cos_aspect = cosine(dir_b[:, None, 0] * dx + dir_b[:, None, 1] * dy, dist)
     return ab, PairTable(dx, dy, dist, cos_aspect)
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 import chex
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from jaxswarm.env.geometry import PairTable, safe_arccos
 from jaxswarm.env.kinematics import wrap_angle
@@ -43,26 +44,46 @@ def nearest(dist: chex.Array, valid: chex.Array, k: int) -> tuple[chex.Array, ch
     m, t = dist.shape
     if k == 0 or t == 0:
         return jnp.zeros((m, k), jnp.int32), jnp.zeros((m, k), bool)
-    bits = max(1, (t - 1).bit_length())
-    low = (1 << bits) - 1
-    empty = jnp.iinfo(jnp.int32).max
     # Targets on the leading axis: each min is then an elementwise min across rows, which
     # vectorises over observers (about twice as fast on CPU as a min along the minor axis).
-    key = jax.lax.bitcast_convert_type(jnp.maximum(dist, 0.0), jnp.int32).T
     target = jnp.arange(t, dtype=jnp.int32)[:, None]
-    key = jnp.where(valid.T, (key & ~low) | target, empty)
-    # Valid keys are unique (the index is part of the key), so the s-th nearest is the smallest
-    # key above the (s-1)-th: every slot is one reduction over the same array.
-    slots = [jnp.min(key, axis=0)]
-    for _ in range(min(k, t) - 1):
-        slots.append(jnp.min(jnp.where(key > slots[-1][None, :], key, empty), axis=0))
-    best = jnp.stack(slots, axis=-1)
-    present = best != empty
-    idx = jnp.where(present, best & low, 0)
+    idx, present = nearest_in(dist.T, valid.T, target, np.full(m, t), min(k, t))
     if k > t:
         idx = jnp.pad(idx, ((0, 0), (0, k - t)))
         present = jnp.pad(present, ((0, 0), (0, k - t)))
     return idx, present
+
+
+def nearest_in(
+    dist: chex.Array, valid: chex.Array, target: chex.Array, size: np.ndarray, k: int
+) -> tuple[chex.Array, chex.Array]:
+    """`nearest` over each observer's own candidates, which lie on the leading axis: the k
+    nearest valid ones, in the order `nearest` gives over the whole target camp.
+
+    Args:
+        dist, valid: f32[c, m], bool[c, m]; target: int [c, m] each candidate's index in its
+            camp, every one at most once in a column; size: int [m] (static) the size of the
+            camp each observer's candidates are from (how many low bits hold the index).
+
+    Returns:
+        (idx i32[m, k] target indices in their camp, present bool[m, k]); empty slots have
+        idx 0.
+    """
+    m = dist.shape[1]
+    if k == 0:
+        return jnp.zeros((m, k), jnp.int32), jnp.zeros((m, k), bool)
+    low = jnp.asarray([(1 << max(1, (int(t) - 1).bit_length())) - 1 for t in size], jnp.int32)
+    empty = jnp.iinfo(jnp.int32).max
+    key = jax.lax.bitcast_convert_type(jnp.maximum(dist, 0.0), jnp.int32)
+    key = jnp.where(valid, (key & ~low) | target, empty)
+    # Valid keys are unique (the index is part of the key), so the s-th nearest is the smallest
+    # key above the (s-1)-th: every slot is one reduction over the same array.
+    slots = [jnp.min(key, axis=0)]
+    for _ in range(k - 1):
+        slots.append(jnp.min(jnp.where(key > slots[-1][None, :], key, empty), axis=0))
+    best = jnp.stack(slots, axis=-1)
+    present = best != empty
+    return jnp.where(present, best & low[:, None], 0), present
 
 
 def gather_slots(x: chex.Array, idx: chex.Array) -> chex.Array:
@@ -118,7 +139,12 @@ def slot_features(
     ch = jnp.broadcast_to(jnp.arange(c)[None, None, :], (m, k, c))
     row = jnp.broadcast_to(jnp.arange(m)[:, None, None], (m, k, c))
     col = jnp.broadcast_to(idx[:, :, None], (m, k, c))
-    slots = jnp.where(present[..., None], features[ch, row, col], 0.0)
+    return normalise_slots(features[ch, row, col], present, scale)
+
+
+def normalise_slots(slots: chex.Array, present: chex.Array, scale: chex.Array) -> chex.Array:
+    """Slots f32[m, k, C] times their channels' `scale` f32[C], zero where not present."""
+    slots = jnp.where(present[..., None], slots, 0.0)
     # Normalising by a (diagonal) matrix product is deliberate: XLA never fuses a dot into its
     # consumer, so the slots are computed in their own loop rather than element by element
     # inside the observation's concatenation (about 8% faster for a whole step).

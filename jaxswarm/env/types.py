@@ -73,6 +73,14 @@ class EnvParams:
     advantage_range: float = 0.0
 
 
+def density_scaled(params: EnvParams, team_size: int, reference: int = 15) -> EnvParams:
+    """`params` with the arena's half-size times sqrt(team_size / reference): `team_size` a
+    side at the density (UAVs per unit area) of `reference` a side in `params`' arena. Radar,
+    catch and spawn distances stay as they are. 15v15's 2 km square becomes 3.65 km at 50v50,
+    5.16 km at 100v100 and 11.5 km at 500v500."""
+    return params.replace(arena_half_size=params.arena_half_size * math.sqrt(team_size / reference))
+
+
 # Rules a params struct must satisfy; checked eagerly (outside jit) by `validate_params`.
 _POSITIVE = ("dt", "gravity", "speed_min", "radar_range", "catch_range", "roll_max", "max_steps")
 _NON_NEGATIVE = (
