@@ -89,7 +89,7 @@ class _Programs:
             placed = sharding.state_shardings(jax.eval_shape(init, keys), mesh, shard)
             self.init = jax.jit(init, out_shardings=placed)
             self.chunk = jax.jit(chunk, in_shardings=(placed,), out_shardings=(placed, None))
-            self.place = lambda state: jax.device_put(state, placed)
+            self.place = lambda state: sharding.put(state, placed)
         self.finite = jax.jit(jax.vmap(_all_finite))  # per seed: every float in the algo state
         self.evaluate = jax.jit(
             jax.vmap(

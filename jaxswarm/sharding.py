@@ -89,6 +89,23 @@ def to_host(tree: Any) -> Any:
     return jax.tree.map(get, tree)
 
 
+def put(tree: Any, shardings: Any) -> Any:
+    """`tree` placed as `shardings` (a matching tree). Over several processes, an array each
+    process holds whole (a restored NumPy or one-device value) becomes one global array made
+    of every process's own copy of its part."""
+
+    def one(x, s):
+        if jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key):
+            data = one(jax.random.key_data(x), s)
+            return jax.random.wrap_key_data(data, impl=jax.random.key_impl(x))
+        if s.is_fully_addressable or (isinstance(x, jax.Array) and not x.is_fully_addressable):
+            return jax.device_put(x, s)
+        whole = np.asarray(x)
+        return jax.make_array_from_callback(whole.shape, s, lambda index: whole[index])
+
+    return jax.tree.map(one, tree, shardings)
+
+
 def run_mesh(config: TrainConfig) -> Mesh | None:
     """The mesh of `config.devices` devices (0: every device), or None for one device;
     ValueError when there are fewer devices than asked for, or, over several processes, fewer

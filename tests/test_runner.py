@@ -1,6 +1,6 @@
 """`jaxswarm.run` end to end on the tiny config: files, selection, resume, a run killed with
-SIGKILL three times, the same run on four devices, refusals, and the same result through
-Python and through `jaxswarm train`."""
+SIGKILL three times, the same run over two processes of two devices, refusals, and the same
+result through Python and through `jaxswarm train`."""
 
 import json
 import os
@@ -186,13 +186,13 @@ def test_a_run_killed_three_times_resumes_to_the_uninterrupted_result(result, tm
         np.testing.assert_array_equal(np.asarray(raw(a)), np.asarray(raw(b)))
 
 
-def test_a_run_on_four_devices_or_two_processes_is_the_one_device_run(result, tmp_path):
-    """`jaxswarm train --devices 4` (tests/sharded_run.py, four fake CPU devices): envs,
-    replay items and each batch split over the devices, gradients averaged across them, and
-    the metrics, final.json and checkpoints of the fixture's one-device run; so does the run
-    over two processes (`--coordinator`, `jax.distributed`); a resumed sharded run ends the
-    same; a sharded checkpoint restores on one device; two seeds on two devices train as on
-    one; a batch the devices cannot split is refused."""
+def test_a_run_over_two_processes_of_two_devices_is_the_one_device_run(result, tmp_path):
+    """`jaxswarm train` as two processes of two fake CPU devices each (tests/sharded_run.py,
+    joined by `jax.distributed`): envs, replay items and each batch split over the four
+    devices, gradients averaged across them, and the metrics, final.json and checkpoints of
+    the fixture's one-device run; so does the run resumed by both processes from a
+    checkpoint; its checkpoint restores on one device; four seeds on the four devices train
+    as on one; a batch the devices cannot split is refused."""
     whole, config, res = result
     proc = subprocess.run(
         [sys.executable, "-m", "tests.sharded_run", str(tmp_path)],
@@ -200,35 +200,36 @@ def test_a_run_on_four_devices_or_two_processes_is_the_one_device_run(result, tm
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr
     placed = json.loads((tmp_path / "placement.json").read_text())
-    envs = placed["envs"]
+    assert placed["processes"] == [0, 0]  # both processes exited 0
+    envs = placed["envs"]  # as process 0 holds it: two of the four devices
     assert envs["devices"] == 4 and envs["all_reduce"]
-    assert envs["obs"] == [[1, 1, 4, res.state.obs.shape[-1]]] * 4  # [seed, env, agent, obs]
-    assert [shape[2] for shape in envs["buffer_items"]] == [64] * 4  # 256 items a device
-    assert len({tuple(s) for s in envs["params"]}) == 1 and len(envs["params"]) == 4
+    assert envs["obs"] == [[1, 1, 4, res.state.obs.shape[-1]]] * 2  # [seed, env, agent, obs]
+    assert [shape[2] for shape in envs["buffer_items"]] == [64] * 2  # 256 items a device
+    assert len({tuple(s) for s in envs["params"]}) == 1 and len(envs["params"]) == 2
 
     close = lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
-    assert placed["processes"] == [0, 0]  # both processes of the two-process run exited 0
-    for run in ("envs", "resumed", "processes"):
+    for run in ("processes", "resumed"):
         records, expected = untimed_records(tmp_path / run), untimed_records(whole)
         assert [sorted(r) for r in records] == [sorted(r) for r in expected]
         for got, want in zip(records, expected):
             close([got[k] for k in sorted(got)], [want[k] for k in sorted(want)])
         final = lambda r: without_timing(json.loads((r / "final.json").read_text()))
         assert final(tmp_path / run)["eval"] == final(whole)["eval"], run
-    for run in ("envs", "processes"):  # saved from 4 devices or 2 processes, restored on one
-        ckpt = Checkpointer(str(tmp_path / run))
-        step, state = ckpt.restore(res.state)
-        ckpt.close()
-        assert step == 4 and state.obs.sharding.device_set == res.state.obs.sharding.device_set
-        for a, b in zip(jax.tree.leaves(state.algo), jax.tree.leaves(res.state.algo), strict=True):
-            close(np.asarray(a), np.asarray(b))
+    sessions = (tmp_path / "resumed" / "sessions.jsonl").read_text().splitlines()
+    assert [json.loads(s)["start_chunk"] for s in sessions] == [0, 3]
+    ckpt = Checkpointer(str(tmp_path / "processes"))  # saved from 4 devices, restored on one
+    step, state = ckpt.restore(res.state)
+    ckpt.close()
+    assert step == 4 and state.obs.sharding.device_set == res.state.obs.sharding.device_set
+    for a, b in zip(jax.tree.leaves(state.algo), jax.tree.leaves(res.state.algo), strict=True):
+        close(np.asarray(a), np.asarray(b))
 
     seeds = placed["seeds"]
-    assert seeds["devices"] == 2 and not seeds["all_reduce"]  # a seed a device, nothing shared
+    assert seeds["devices"] == 4 and not seeds["all_reduce"]  # a seed a device, nothing shared
     assert seeds["params"][0][0] == 1 and len(seeds["params"]) == 2
     first = records_of(whole)[0]
     for name, values in seeds["chunk_metrics"].items():
-        close(values[0], first[name])  # seed 0 of two trains as the fixture's seed 0
+        close(values[0], first[name])  # seed 0 of four trains as the fixture's seed 0
     assert placed["refused"] == (
         "devices: 4 devices divide neither num_seeds = 1 nor replay.batch_size = 6"
     )
