@@ -437,10 +437,11 @@ class PursuitEvasion:
         c_alive1 = cand.of(alive1[None].astype(jnp.float32))[0] > 0
 
         radar = dist < params.radar_range
-        local = idx - jnp.asarray(np.where(team == 0, self.n_red, 0))  # for enemies
         sizes = np.array([self.n_red, self.n_blue])
         valid = enemy & alive0 & c_alive1 & radar
-        e_idx, present = observation.nearest_in(dist, valid, local, sizes[1 - team], self.n_obs)
+        e_idx, present = observation.nearest_in(
+            dist, valid, idx - jnp.asarray(enemy_first), sizes[1 - team], self.n_obs
+        )
         e_idx = e_idx + enemy_first[:, None]
         valid = ally & alive1 & c_alive1 & radar
         a_idx, a_present = observation.nearest_in(
