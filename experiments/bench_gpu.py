@@ -90,8 +90,12 @@ def time_chunk(config: TrainConfig, repeats: int) -> tuple[float, float]:
     the chunk `jaxswarm train` runs for `config`: the runner's programs, over its seeds."""
     _, programs = runner._compiled(config)
     state = programs.init(jax.random.split(jax.random.key(0), config.num_seeds))
-    first = seconds(lambda: programs.chunk(state)[1])
-    return first, min(seconds(lambda: programs.chunk(state)[1]) for _ in range(repeats))
+    times = []
+    for _ in range(1 + repeats):  # each chunk takes the last one's state (it donates its input)
+        t0 = time.perf_counter()
+        state, _ = jax.block_until_ready(programs.chunk(state))
+        times.append(time.perf_counter() - t0)
+    return times[0], min(times[1:])
 
 
 def main(args: Args) -> list[dict]:

@@ -80,15 +80,19 @@ class _Programs:
         evaluate, final = ev(config.select.eval_episodes), ev(config.select.final_eval_episodes)
         init, chunk = jax.vmap(trainer.init), jax.vmap(trainer.chunk)
         self.place = lambda state: state  # a restored state onto the devices
+        # A chunk updates its input state in place (donated): one train state in memory, not
+        # two. While an asynchronous checkpoint still reads a state, XLA copies it instead.
         if mesh is None:
-            self.init, self.chunk = jax.jit(init), jax.jit(chunk)
+            self.init, self.chunk = jax.jit(init), jax.jit(chunk, donate_argnums=0)
         else:
             sharding.check_divides(config, mesh, algo.on_policy)
             keys = jax.eval_shape(lambda: jax.random.split(jax.random.key(0), config.num_seeds))
             shard = sharding.split(config, mesh)
             placed = sharding.state_shardings(jax.eval_shape(init, keys), mesh, shard)
             self.init = jax.jit(init, out_shardings=placed)
-            self.chunk = jax.jit(chunk, in_shardings=(placed,), out_shardings=(placed, None))
+            self.chunk = jax.jit(
+                chunk, in_shardings=(placed,), out_shardings=(placed, None), donate_argnums=0
+            )
             self.place = lambda state: sharding.put(state, placed)
         self.finite = jax.jit(jax.vmap(_all_finite))  # per seed: every float in the algo state
         self.evaluate = jax.jit(

@@ -26,11 +26,13 @@ def _die():
 
 
 def _kill_after(fn, when):
-    """`fn`, dispatched (JAX runs it asynchronously), then the kill when `when(args)` holds."""
+    """`fn`, dispatched (JAX runs it asynchronously), then the kill when `when(args)` holds
+    (asked first: `fn` may donate its arguments)."""
 
     def wrapped(*args):
+        die = when(*args)
         out = fn(*args)
-        if when(*args):
+        if die:
             _die()
         return out
 

@@ -29,7 +29,7 @@ def shard_shapes(x) -> list[list[int]]:
 
 def placement(config) -> tuple[dict, object, object]:
     """Where a fresh train state of `config` lies on this process's devices, and its
-    chunk's collectives."""
+    chunk's collectives; with the compiled chunk and that state."""
     import jax
     import numpy as np
 
@@ -37,7 +37,8 @@ def placement(config) -> tuple[dict, object, object]:
 
     _, programs = runner._compiled(runner._program_key(config))
     state = programs.init(jax.vmap(jax.random.key)(np.arange(config.num_seeds)))
-    text = programs.chunk.lower(state).compile().as_text()
+    chunk = programs.chunk.lower(state).compile()
+    text = chunk.as_text()
     return (
         {
             "devices": len(state.obs.sharding.device_set),
@@ -46,7 +47,7 @@ def placement(config) -> tuple[dict, object, object]:
             "params": shard_shapes(jax.tree.leaves(state.algo)[0]),
             "all_reduce": "all-reduce" in text,
         },
-        programs,
+        chunk,
         state,
     )
 
@@ -74,8 +75,8 @@ def process(out: str, port: int, index: int) -> None:
     assert main(["train", *args, "--out", resumed, "--resume"]) == 0
 
     record, _, _ = placement(tiny_config())  # the run's programs, compiled already
-    seeds, programs, state = placement(tiny_config(num_seeds=4))
-    _, metrics = programs.chunk(state)
+    seeds, chunk, state = placement(tiny_config(num_seeds=4))
+    _, metrics = chunk(state)
     metrics = sharding.to_host(metrics)
     seeds["chunk_metrics"] = {k: np.asarray(v).tolist() for k, v in metrics.items()}
     try:  # a batch that four devices cannot split

@@ -132,6 +132,30 @@ def test_resume_after_the_last_checkpoint_records_the_reselection(result, tmp_pa
     assert without_timing(resumed.final) == without_timing(res.final)
 
 
+def test_a_chunk_updates_the_state_in_place_and_never_under_a_checkpoint_write(result, tmp_path):
+    """The compiled chunk donates its input state (one train state in memory, not two); a
+    chunk that starts while an asynchronous save still writes the state leaves what is saved
+    intact: the checkpoint restores to the state as it was."""
+    _, config, res = result
+    _, programs = runner._compiled(runner._program_key(config))
+    state = programs.init(jax.vmap(jax.random.key)(np.arange(config.num_seeds)))
+    state, _ = programs.chunk(state)
+    old = state
+    state, _ = programs.chunk(state)
+    assert all(x.is_deleted() for x in jax.tree.leaves(old))
+    raw = lambda x: jax.random.key_data(x) if jnp.issubdtype(x.dtype, jax.dtypes.prng_key) else x
+    saved = [np.array(raw(x)) for x in jax.tree.leaves(state)]  # host copies
+    ckpt = Checkpointer(str(tmp_path), keep=2)
+    ckpt.save(2, state, programs.output(state))
+    for _ in range(2):  # chunks while the save may still be writing
+        state, _ = programs.chunk(state)
+    ckpt.wait()
+    _, restored = ckpt.restore(res.state)
+    ckpt.close()
+    for a, b in zip(jax.tree.leaves(restored), saved, strict=True):
+        np.testing.assert_array_equal(np.asarray(raw(a)), b)
+
+
 def killed_train(out, moment, resume=True):
     """`jaxswarm train` of the fixture's run in a new process, killed with SIGKILL at
     `moment` (tests/killed_run.py); True when it was."""
