@@ -65,6 +65,9 @@ def chunks_done(out: str) -> int:
 def main(args: Args) -> dict:
     command = [sys.executable, "-m", "jaxswarm", "train", "--out", args.out, "--overwrite",
                "--total-env-steps", str(args.total_env_steps)]  # fmt: skip
+    stale = os.path.join(args.out, "metrics.jsonl")  # a run there: its chunks are not this one's
+    if os.path.exists(stale):
+        os.remove(stale)
     child = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     t0, samples = time.perf_counter(), []
     while child.poll() is None:

@@ -53,8 +53,8 @@ def _abstract(tree: Any) -> Any:
 
 class Checkpointer:
     """Saves and restores (state, policy) pairs under `run_dir/checkpoints`, keeping the last
-    `keep`. Saving is asynchronous: training goes on while the files are written, and a
-    checkpoint only becomes visible once complete."""
+    `keep`. Saving is asynchronous (`wait` blocks until the files are written; the runner
+    waits before its next chunk), and a checkpoint only becomes visible once complete."""
 
     def __init__(self, run_dir: str, keep: int = 1):
         path = os.path.abspath(os.path.join(run_dir, "checkpoints"))

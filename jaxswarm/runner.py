@@ -81,7 +81,7 @@ class _Programs:
         init, chunk = jax.vmap(trainer.init), jax.vmap(trainer.chunk)
         self.place = lambda state: state  # a restored state onto the devices
         # A chunk updates its input state in place (donated): one train state in memory, not
-        # two. While an asynchronous checkpoint still reads a state, XLA copies it instead.
+        # two. XLA copies a state something else still reads (a checkpoint being written).
         if mesh is None:
             self.init, self.chunk = jax.jit(init), jax.jit(chunk, donate_argnums=0)
         else:
@@ -251,6 +251,7 @@ def _loop(config, programs: _Programs, ckpt: Checkpointer, state, start: int, pr
             raise DivergedError(f"chunk {c + 1}: {diverged}; the run stopped and {keeps}")
         if (c + 1) % config.checkpoint_every == 0 or c + 1 == config.num_chunks:
             ckpt.save(c + 1, state, programs.output(state))
+            ckpt.wait()  # written before the next chunk, which then updates it in place
         bar.update(steps * seeds)
         bar.set_postfix(
             win_pursuit=f"{float(np.mean(ev['pursuit']['win_rate'])):.2f}",
