@@ -42,6 +42,11 @@ def without_timing(final):
     return {k: v for k, v in final.items() if k not in TIMING}
 
 
+def raw(x):
+    """An array's values: a typed PRNG key's raw data."""
+    return jax.random.key_data(x) if jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key) else x
+
+
 def untimed_records(out):
     """metrics.jsonl without the chunks' wall times: what the same run must reproduce."""
     return [{k: v for k, v in r.items() if k != "train_seconds"} for r in records_of(out)]
@@ -143,7 +148,6 @@ def test_a_chunk_updates_the_state_in_place_and_never_under_a_checkpoint_write(r
     old = state
     state, _ = programs.chunk(state)
     assert all(x.is_deleted() for x in jax.tree.leaves(old))
-    raw = lambda x: jax.random.key_data(x) if jnp.issubdtype(x.dtype, jax.dtypes.prng_key) else x
     saved = [np.array(raw(x)) for x in jax.tree.leaves(state)]  # host copies
     ckpt = Checkpointer(str(tmp_path), keep=2)
     ckpt.save(2, state, programs.output(state))
@@ -203,9 +207,6 @@ def test_a_run_killed_three_times_resumes_to_the_uninterrupted_result(result, tm
         ckpt.close()
     (step, state), (step_whole, state_whole) = states
     assert step == step_whole == 4
-    raw = lambda x: (
-        jax.random.key_data(x) if jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key) else x
-    )
     for a, b in zip(jax.tree.leaves(state), jax.tree.leaves(state_whole), strict=True):
         np.testing.assert_array_equal(np.asarray(raw(a)), np.asarray(raw(b)))
 
