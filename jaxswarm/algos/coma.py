@@ -9,7 +9,8 @@ action a of agent i the team's value with the teammates' actions held fixed:
     Q_φ(s, a_−i, ·)_i ∈ R⁹    from (s, o_i, the teammates' one-hot actions, one-hot i),
 
 agent i's own action left out of the input (and the actions of UAVs not alive zeroed). The
-critic learns TD(λ) returns of the team reward along the learner's trajectories,
+critic learns TD(λ) returns of the team reward (or with `reward="agent"` of agent i's own,
+`onpolicy.rewards`) along the learner's trajectories,
 
     G_t = λ-returns (`onpolicy.gae`) of Q_φ̄(s_t, a_t)_i, bootstrapped from
           V̄_i(s′) = Σ_a π_θ(a|o′_i) Q_φ̄(s′, a′_−i, a)_i with a′ ~ π_θ at the next state,
@@ -157,12 +158,13 @@ def make_coma(config: COMAConfig, obs_dim: int, state_dim: int, team_size: int) 
             state.critic_target, batch.next_state, batch.next_obs, next_index, batch.next_alive
         )
         v_next = jnp.sum(next_pi.probs * q_next, axis=-1)
+        reward, terminated, done = onpolicy.rewards(config.reward, batch)
         _, g = onpolicy.gae(
-            batch.reward,
+            reward,
             discrete.taken(q, index),
             v_next,
-            batch.terminated,
-            batch.done,
+            terminated,
+            done,
             config.gamma,
             config.gae_lambda,
         )

@@ -4,9 +4,11 @@ Each agent samples its continuous action from a squashed Gaussian policy
 π_θ(·|o_i) = tanh(N(μ_θ(o_i), diag σ²)), σ a learnt state-independent vector (one network
 shared by every agent of both camps); the greedy policy is tanh(μ_θ(o_i)). The value function
 V_φ(s, o_i) reads the team-centric global state and the agent's own observation (MAPPO's
-agent-specific global state) and values the team reward. Along the learner's trajectories,
+agent-specific global state) and values the team reward, or with `reward="agent"` agent i's
+own reward (its returns cut where it is caught: `onpolicy.rewards`). Along the learner's
+trajectories,
 
-    A, R = GAE(team reward, V_φ(s_t, o_i), V_φ(s′_t, o′_i)),   λ = `gae_lambda`
+    A, R = GAE(reward, V_φ(s_t, o_i), V_φ(s′_t, o′_i)),   λ = `gae_lambda`
 
 (`onpolicy.gae`; the advantages normalised over the phase's alive agents), and for
 `num_epochs` passes of `num_minibatches` minibatches one Adam step descends
@@ -178,8 +180,9 @@ def make_mappo(config: MAPPOConfig, obs_dim: int, state_dim: int, team_size: int
     def update(state: MAPPOState, batch: TeamBatch, key: chex.PRNGKey):
         v = value(state.params["value"], batch.state, batch.obs)
         v_next = value(state.params["value"], batch.next_state, batch.next_obs)
+        reward, terminated, done = onpolicy.rewards(config.reward, batch)
         advantage, returns = onpolicy.gae(
-            batch.reward, v, v_next, batch.terminated, batch.done, config.gamma, config.gae_lambda
+            reward, v, v_next, terminated, done, config.gamma, config.gae_lambda
         )
         mean = onpolicy.masked_mean(advantage, batch.alive)
         std = jnp.sqrt(onpolicy.masked_mean((advantage - mean) ** 2, batch.alive))

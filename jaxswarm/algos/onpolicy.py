@@ -10,14 +10,14 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
-from typing import Any
+from typing import Any, Literal
 
 import chex
 import distrax
 import jax
 import jax.numpy as jnp
 
-from jaxswarm.algos.base import AlgorithmConfig
+from jaxswarm.algos.base import AlgorithmConfig, TeamBatch
 
 LOG_PROB_EDGE = 1e-6  # tanh-Gaussian actions are read inside (-1, 1) by this margin
 
@@ -36,6 +36,8 @@ class OnPolicyConfig(AlgorithmConfig):
         entropy_coef: weight of the policy's entropy in its objective.
         num_epochs: passes over each collection phase's trajectories.
         num_minibatches: minibatches per pass (of the phase's env steps).
+        reward: what the returns follow: "team", the camp's reward shared by its agents, or
+            "agent", each agent's own (`rewards`).
     """
 
     gamma: float = 0.95
@@ -47,6 +49,7 @@ class OnPolicyConfig(AlgorithmConfig):
     entropy_coef: float = 0.0
     num_epochs: int = 1
     num_minibatches: int = 4
+    reward: Literal["team", "agent"] = "team"
 
     def shared_checks(self) -> list[tuple[bool, str]]:
         """The (ok, message) checks of these fields, for a subclass's `check_config`."""
@@ -59,6 +62,7 @@ class OnPolicyConfig(AlgorithmConfig):
             (self.entropy_coef >= 0, "entropy_coef must be >= 0"),
             (self.num_epochs >= 1, "num_epochs must be >= 1"),
             (self.num_minibatches >= 1, "num_minibatches must be >= 1"),
+            (self.reward in ("team", "agent"), "reward must be 'team' or 'agent'"),
         ]
 
 
@@ -97,6 +101,19 @@ def gae(
     done = jnp.broadcast_to(done, delta.shape)
     _, advantages = jax.lax.scan(back, jnp.zeros_like(delta[0]), (delta, done), reverse=True)
     return advantages, advantages + value
+
+
+def rewards(
+    reward: Literal["team", "agent"], batch: TeamBatch
+) -> tuple[chex.Array, chex.Array, chex.Array]:
+    """(reward, terminated, done) for `gae` along trajectories: "team", the camp's f32[T, E];
+    "agent", each agent's own f32[T, E, N], its episode ending with the camp's or where the
+    agent is caught (next_alive false), with no bootstrap from a caught agent."""
+    if reward == "team":
+        return batch.reward, batch.terminated, batch.done
+    caught = 1.0 - batch.next_alive.astype(jnp.float32)
+    ends = (jnp.maximum(x[..., None], caught) for x in (batch.terminated, batch.done))
+    return (batch.agent_reward, *ends)
 
 
 def flatten(batch: Any) -> Any:

@@ -69,6 +69,37 @@ def test_hand_computed_targets(num_critics):
     assert priorities.shape == (B,) and bool(jnp.all(priorities >= 0))
 
 
+def test_hand_computed_agent_targets():
+    """reward="agent": y_i = r_i + γ (1 − terminated) alive′_i Q̄(s′, μ̄(o′), o′_i, i), one
+    critic shared by the agents that reads agent i's observation and one-hot index; agent 0
+    is caught in the step."""
+    config = dataclasses.replace(SMALL, reward="agent")
+    algo = make_maddpg(config, OBS, STATE, N)
+    state = algo.init(jax.random.key(0))
+    batch = make_batch(jax.random.key(1))
+    rewards = jnp.arange(B * N, dtype=jnp.float32).reshape(B, N) / (B * N)
+    next_alive = batch.next_alive.at[:, 0].set(False)
+    batch = batch._replace(agent_reward=rewards, next_alive=next_alive)
+    _, metrics, priorities = jax.jit(algo.update)(state, batch, jax.random.key(2))
+
+    sizes = [STATE + 2 * N + OBS + N, 16, 1]
+    critic_def, _ = networks.split(networks.MLP(sizes, rngs=networks.Rngs(0)))
+    q = networks.merge(critic_def, jax.tree.map(lambda x: x[0], state.critic_target))
+    a_next = np.asarray(algo.policy(state.actor_target, batch.next_obs, None))
+    alive, ys = np.asarray(batch.alive), []
+    for b in range(B):
+        joint = np.where(np.asarray(next_alive[b])[:, None], a_next[b], 0.0).reshape(-1)
+        for i in np.flatnonzero(alive[b]):
+            who = jax.nn.one_hot(i, N)
+            x = jnp.concatenate(
+                [batch.next_state[b], jnp.asarray(joint), batch.next_obs[b, i], who]
+            )
+            bootstrap = float(q(x)[0]) if next_alive[b, i] else 0.0
+            ys.append(float(rewards[b, i]) + 0.9 * bootstrap)
+    np.testing.assert_allclose(metrics["target_mean"], np.mean(ys), rtol=1e-5)
+    assert priorities.shape == (B,) and bool(jnp.all(priorities >= 0))
+
+
 def test_termination_stops_the_bootstrap(built):
     _, state, update = built
     batch = make_batch(jax.random.key(3), terminated=1.0, reward=2.0)
@@ -87,3 +118,5 @@ def test_config_validation():
         MADDPGConfig(gamma=1.0)
     with pytest.raises(ValueError, match=r"maddpg\.num_critics"):
         MADDPGConfig(num_critics=3)
+    with pytest.raises(ValueError, match=r"maddpg\.reward"):
+        MADDPGConfig(reward="own")

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from jaxswarm.algos import onpolicy
-from tests.algos.test_smfmarl import B
+from tests.algos.test_smfmarl import B, make_batch
 
 
 def as_trajectories(batch):
@@ -62,6 +62,37 @@ def test_gae_broadcasts_team_rewards_over_agents():
     for i in range(4):
         one, _ = onpolicy.gae(r, v[..., i], v[..., i], term, done, 0.9, 0.5)
         np.testing.assert_allclose(np.asarray(adv[..., i]), np.asarray(one), rtol=1e-6)
+
+
+def test_an_agents_own_returns_end_where_it_is_caught():
+    """With the agents' own rewards, agent 1 caught at step 1 neither bootstraps from its next
+    value nor carries later steps' advantages back; agent 0, alive throughout, has the camp's
+    GAE."""
+    r = np.array([[1.0, 2.0], [0.5, 3.0], [-1.0, 4.0]])  # [T, N]
+    v = np.array([[0.5, 0.6], [0.7, 0.8], [0.2, 0.9]])
+    v_next = np.array([[0.7, 0.8], [0.2, 9.0], [0.4, 9.0]])
+    next_alive = np.array([[True, True], [True, False], [True, False]])
+    batch = make_batch(jax.random.key(0))._replace(
+        agent_reward=jnp.asarray(r)[:, None],
+        terminated=jnp.zeros((3, 1)),
+        done=jnp.zeros((3, 1)),
+        next_alive=jnp.asarray(next_alive)[:, None],
+    )
+    got_r, *ends = onpolicy.rewards("agent", batch)
+    np.testing.assert_array_equal(np.asarray(got_r[:, 0]), r)
+    ends = [np.asarray(x[:, 0]) for x in ends]  # [T, N]
+    np.testing.assert_array_equal(ends[0], [[0, 0], [0, 1], [0, 1]])
+    np.testing.assert_array_equal(ends[1], ends[0])
+    adv, _ = onpolicy.gae(
+        *(jnp.asarray(x)[:, None] for x in (r, v, v_next, ends[0], ends[1])), gamma=0.9, lam=0.8
+    )
+    for i in range(2):
+        want = gae_by_hand(r[:, i], v[:, i], v_next[:, i], ends[0][:, i], ends[1][:, i], 0.9, 0.8)
+        np.testing.assert_allclose(np.asarray(adv[:, 0, i]), want, rtol=1e-6)
+    np.testing.assert_allclose(float(adv[1, 0, 1]), 3.0 - 0.8, rtol=1e-6)  # r − V, no future
+    np.testing.assert_allclose(  # step 0 carries step 1's advantage, nothing beyond it
+        float(adv[0, 0, 1]), 2.0 + 0.9 * 0.8 - 0.6 + 0.9 * 0.8 * (3.0 - 0.8), rtol=1e-6
+    )
 
 
 def test_minibatch_epochs_visit_every_transition_once_per_pass():
