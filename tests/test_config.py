@@ -49,6 +49,7 @@ def test_override_by_dotted_name():
         ({"algo": "mappo", "mappo.num_minibatches": 17}, "mappo.num_minibatches must be <="),
         ({"coma.epsilon": 1.0}, "coma.epsilon must be in"),
         ({"mappo.clip_eps": 0.0}, "mappo.clip_eps must be > 0"),
+        ({"coma.reward": "own"}, "coma.reward must be 'team' or 'agent'"),
         ({"learning_rate": 1.0}, "unknown config field"),
     ],
 )

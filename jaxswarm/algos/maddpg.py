@@ -67,7 +67,7 @@ def make_maddpg(config: MADDPGConfig, obs_dim: int, state_dim: int, team_size: i
     actor = common.deterministic_actor(config, obs_dim)
     features = networks.body_frame if config.egocentric else (lambda obs: obs)
     obs_width = networks.body_frame_dim(obs_dim) if config.egocentric else obs_dim
-    own_width = (obs_width + n) * per_agent
+    own_width = obs_width + n if per_agent else 0
 
     def make_critic(key: chex.PRNGKey) -> networks.MLP:
         sizes = [state_dim + own_width + n * ACTION_DIM, *config.critic_hidden, 1]
@@ -79,7 +79,7 @@ def make_maddpg(config: MADDPGConfig, obs_dim: int, state_dim: int, team_size: i
     def q(params, state, actions, alive, obs):
         """Q f32[...]: state f32[..., S], joint actions f32[..., N, d] (zeroed where not
         alive), and with `reward="agent"` the valued agent's observation and one-hot index
-        obs f32[..., obs_dim + N]."""
+        obs f32[..., obs_width + N] (`own`)."""
         joint = jnp.where(alive[..., None], actions, 0.0).reshape(actions.shape[:-2] + (-1,))
         inputs = [state, joint] + ([obs] if per_agent else [])
         return networks.merge(critic_def, params)(jnp.concatenate(inputs, -1))[..., 0]
@@ -144,7 +144,7 @@ def make_maddpg(config: MADDPGConfig, obs_dim: int, state_dim: int, team_size: i
             "critic_loss": loss_c / nc,
             "actor_loss": loss_a,
             "q_mean": objective,
-            "target_mean": jnp.sum(weights * y) / jnp.sum(weights) if per_agent else jnp.mean(y),
+            "target_mean": jnp.sum(alive * y) / count if per_agent else jnp.mean(y),
         }
         td = jnp.abs(pred - y)
         if per_agent:  # a team transition's priority: its alive agents' mean TD error
