@@ -118,7 +118,8 @@ def make_maddpg(config: MADDPGConfig, obs_dim: int, state_dim: int, team_size: i
             y = batch.reward + config.gamma * (1.0 - batch.terminated) * q_next
             weights = batch.weights
         y = jax.lax.stop_gradient(y)
-        count = jnp.maximum(jnp.sum(alive), 1.0) if per_agent else y.shape[0]
+        alive_count = jnp.maximum(jnp.sum(alive), 1.0)
+        count = alive_count if per_agent else y.shape[0]
 
         def critic_loss(params):
             pred = values(params, batch.state, batch.obs, batch.actions, batch.alive)
@@ -133,7 +134,7 @@ def make_maddpg(config: MADDPGConfig, obs_dim: int, state_dim: int, team_size: i
             joints = common.own_action_joints(actions, batch.actions)  # [B, i, j, d]
             mine = own(batch.obs) if per_agent else None
             value = q(first, expand(batch.state), joints, expand(batch.alive), mine)  # [B, i]
-            return jnp.sum(alive * value) / jnp.maximum(jnp.sum(alive), 1.0)
+            return jnp.sum(alive * value) / alive_count
 
         actor_params, actor_opt, loss_a, objective = common.actor_step(
             actor, actor_tx, config, state, batch.obs, objective_of
