@@ -1,8 +1,8 @@
 """Cost of one update against team size: every registered algorithm at 5, 15, 50 and 100 UAVs a
-side, with its default settings and the trainer's batch, and SMFMARL's team view (SPEC §2.3)
-beside its default agent view. An off-policy update is one gradient step on `replay.batch_size`
-team transitions (the trainer makes `replay.updates_per_rollout` of them per collection phase);
-an on-policy update is the whole learning of one phase: its epochs and minibatches over
+side, with its default settings and the trainer's batch, and two SMFMARL variants beside its
+default agent view: the team view (SPEC §2.3) and the agent view's joining-member critic. An
+off-policy update is one gradient step on `replay.batch_size` team transitions (the trainer
+makes `replay.updates_per_rollout` of them per collection phase); an on-policy update is the whole learning of one phase: its epochs and minibatches over
 `collect.rollout_len` x `collect.num_envs` team transitions.
 
 Each (algorithm, team size) update is compiled (its compile time reported), run once, then timed
@@ -35,7 +35,10 @@ from jaxswarm.config import ALGORITHMS, TrainConfig
 from jaxswarm.env import GLOBAL_DIM, PursuitEvasion
 
 # variants beside the registered algorithms: name -> (algorithm, its section's overrides)
-VARIANTS = {"smfmarl-team": ("smfmarl", {"critic_view": "team"})}
+VARIANTS = {
+    "smfmarl-team": ("smfmarl", {"critic_view": "team"}),
+    "smfmarl-joining": ("smfmarl", {"critic_members": "joining"}),
+}
 
 
 @dataclasses.dataclass(frozen=True)

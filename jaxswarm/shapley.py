@@ -34,6 +34,7 @@ __all__ = [
     "coalition_masks",
     "grand_coalition_masks",
     "coalition_means",
+    "coalition_sums",
     "shapley_mean_field_q",
     "prefix_means",
     "prefix_shapley_mean_field_q",
@@ -93,6 +94,27 @@ def coalition_means(
     if include_self:
         total, count = total + actions[None], count + 1.0
     return total / jnp.maximum(count, 1.0)[..., None], count
+
+
+def coalition_sums(
+    u: chex.Array, actions: chex.Array, alive: chex.Array
+) -> tuple[chex.Array, chex.Array]:
+    """Sum and size of each coalition C_{k,i} of the orders given by ranks u f32[K, N].
+
+    The same coalitions as `masks_from_ranks(u, alive)`, from cumulative sums over each sorted
+    order: K·N log N work and no N x N masks.
+
+    Returns:
+        (sum f32[K, N, d], count f32[K, N]): the actions and the number of the alive agents
+        before agent i in order k.
+    """
+    order = jnp.argsort(u, axis=-1)
+    position = jnp.argsort(order, axis=-1)  # position[k, i]: where agent i comes in order k
+    sorted_actions = jnp.where(alive[order][..., None], actions[order], 0.0)  # [K, N, d]
+    before = jnp.cumsum(sorted_actions, axis=1) - sorted_actions  # exclusive prefix sums
+    total = jnp.take_along_axis(before, position[..., None], axis=1)
+    count = jnp.minimum(position, jnp.sum(alive)).astype(actions.dtype)
+    return total, count
 
 
 def shapley_mean_field_q(

@@ -60,6 +60,19 @@ def test_hand_computed_means():
     np.testing.assert_allclose(c_plus[0], [2, 1, 3])
 
 
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_cumulative_sums_match_the_masks(seed):
+    """`coalition_sums` (sorted cumulative sums) gives each mask row's sum and size, dead
+    agents' rows (every alive agent) included."""
+    key_u, key_a = jax.random.split(jax.random.key(seed))
+    actions = jax.random.uniform(key_a, (8, 2), minval=-1, maxval=1)
+    u = shapley.coalition_ranks(key_u, ALIVE, 5)
+    weights = shapley.masks_from_ranks(u, ALIVE).astype(jnp.float32)
+    total, count = shapley.coalition_sums(u, actions, ALIVE)
+    np.testing.assert_allclose(total, jnp.einsum("kij,jd->kid", weights, actions), atol=1e-6)
+    np.testing.assert_array_equal(count, weights.sum(-1))
+
+
 def test_exact_shapley_hand_case():
     w = jnp.array([1.0, 2.0])
     v = lambda member: jnp.sum(jnp.where(member, w, 0.0)) ** 2

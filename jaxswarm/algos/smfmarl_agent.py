@@ -12,19 +12,23 @@ already there:
 
     v(C ∪ i) − v(C) = q(o_i, a_i, m⁺, c⁺) + Σ_{j ∈ C} [q(o_j, a_j, m⁺, c⁺) − q(o_j, a_j, m⁻, c⁻)].
 
-Critic: every member j of every sampled coalition C⁺_{k,i} = C_{k,i} ∪ {i} regresses
-q(o_j, a_j, m_C, c_C) (buffer actions) onto
-its own return
+Critic (`critic_members`): with "all" (the default) every member j of every sampled coalition
+C⁺_{k,i} = C_{k,i} ∪ {i} regresses q(o_j, a_j, m_C, c_C) (buffer actions) onto its own return
 y_j = r_j + γ (1 − terminated) alive′_j q̄(o′_j, ā′_j, m′, N′_alive/N), the bootstrap taken in the
 grand coalition of the target actor's actions at s′ (the minimum over target critics with
-`num_critics 2`). Actor: maximise the mean over alive i and samples k of v(C_{k,i} ∪ i) with
+`num_critics 2`): K·N² (coalition, member) pairs an update. With "joining" only the member who
+joins, agent i, regresses q(o_i, a_i, m_{C⁺_{k,i}}, c_{C⁺_{k,i}}) onto y_i: K·N pairs, the ones
+the actor queries. Actor: maximise the mean over alive i and samples k of v(C_{k,i} ∪ i) with
 agent i's action from μ_θ(o_i) and the members' current-policy actions held by
 `stop_gradient`; v(C_{k,i}) does not depend on a_i. `member_weight` scales the members' term
 (1: the Shapley marginal; 0: agent i's own value only). With K = 0 every agent's one coalition
 is the grand coalition of the alive team: mean field alone, no Shapley sampling.
 
 q is `networks.MemberCritic`: w·relu(P(o_j, a_j) + M(m, c)) + b with P computed once per agent
-and the linear M once per coalition, so every (coalition, member) pair costs O(head_width).
+and the linear M once per coalition, so every (coalition, member) pair costs O(head_width). The
+coalitions' mean fields come from cumulative sums over each sampled order
+(`shapley.coalition_sums`); N x N member masks are built only where pairs are needed ("all", or
+`member_weight` > 0).
 """
 
 from __future__ import annotations
@@ -63,16 +67,34 @@ def make_smfmarl_agent(config, obs_dim: int, state_dim: int, team_size: int) -> 
         critics = [networks.split(make_critic(c))[1] for c in jax.random.split(key_critic, nc)]
         return common.init_state(actor.init(key_actor), critics, actor_tx, critic_tx)
 
-    def coalitions_with_self(key, alive):
-        """bool[B, K, N, N]: C_{k,i} ∪ {i} for alive i (a dead i's row is empty); with
-        K = 0 one sample, the grand coalition of the alive agents for every i."""
+    pairs = config.critic_members == "all" or config.member_weight > 0  # static
+
+    def ranks(key, alive):
+        """u f32[B, K, N]: K random orders of each transition's alive agents (None if K = 0)."""
+        if k == 0:
+            return None
+        keys = jax.random.split(key, alive.shape[0])
+        return jax.vmap(shapley.coalition_ranks, in_axes=(0, 0, None))(keys, alive, k)
+
+    def coalition_sums(u, actions, alive):
+        """(sum f32[B, K, N, d], count f32[B, K, N]) of each C_{k,i} (agent i's coalition,
+        without i); with K = 0 one sample, every other alive agent."""
+        if k == 0:
+            alive = alive.astype(actions.dtype)
+            live = actions * alive[..., None]
+            total = jnp.sum(live, -2, keepdims=True) - live
+            return total[:, None], (jnp.sum(alive, -1, keepdims=True) - alive)[:, None]
+        return jax.vmap(shapley.coalition_sums)(u, actions, alive)
+
+    def member_masks(u, alive):
+        """f32[B, K, N, N]: C_{k,i} ∪ {i} for alive i (a dead i's row is empty)."""
         if k == 0:
             masks = jax.vmap(shapley.grand_coalition_masks)(alive)
         else:
-            keys = jax.random.split(key, alive.shape[0])
-            masks = jax.vmap(shapley.coalition_masks, in_axes=(0, 0, None))(keys, alive, k)
+            masks = jax.vmap(shapley.masks_from_ranks)(u, alive)
         eye = jnp.eye(n, dtype=bool)[None, None]
-        return (masks | eye) & alive[:, None, :, None] & alive[:, None, None, :]
+        masks = (masks | eye) & alive[:, None, :, None] & alive[:, None, None, :]
+        return masks.astype(jnp.float32)
 
     def grand(critic, obs, actions, alive):
         """q_j in the grand coalition of the alive agents, f32[B, N]."""
@@ -82,7 +104,8 @@ def make_smfmarl_agent(config, obs_dim: int, state_dim: int, team_size: int) -> 
 
     def update(state, batch: TeamBatch, key):
         key_masks, key_smooth = jax.random.split(key)
-        masks = coalitions_with_self(key_masks, batch.alive).astype(jnp.float32)
+        u = ranks(key_masks, batch.alive)
+        masks = member_masks(u, batch.alive) if pairs else None
         alive = batch.alive.astype(jnp.float32)
 
         a_next = actor.policy(state.actor_target, batch.next_obs, None)
@@ -93,20 +116,24 @@ def make_smfmarl_agent(config, obs_dim: int, state_dim: int, team_size: int) -> 
         keep = (1.0 - batch.terminated)[:, None] * batch.next_alive
         y = jax.lax.stop_gradient(batch.agent_reward + config.gamma * keep * jnp.min(q_next, 0))
 
-        # coalition means of the buffer actions, one per (sample, agent i): [B, K, N, d]
-        count = jnp.sum(masks, -1)
-        means = (
-            jnp.einsum("bkij,bjd->bkid", masks, batch.actions) / jnp.maximum(count, 1.0)[..., None]
-        )
+        # the mean field of C⁺_{k,i} = C_{k,i} ∪ {i}, buffer actions: [B, K, N, d]
+        total, size = coalition_sums(u, batch.actions, batch.alive)
+        count = size + 1.0
+        means = (total + batch.actions[:, None]) / count[..., None]
 
         def critic_loss(params):
             critic = networks.merge(critic_def, params)
             p = critic.members(batch.obs, batch.actions)  # [B, N, H]
             f = critic.field_term(means, count / n)  # [B, K, N, H]
-            q = critic.q(p[:, None, None, :, :], f[:, :, :, None, :])  # member j: [B, K, i, j]
-            err = masks * (q - y[:, None, None, :]) ** 2
-            axes = (1, 2, 3)
-            per_transition = jnp.sum(err, axes) / jnp.maximum(jnp.sum(masks, axes), 1.0)
+            if config.critic_members == "all":
+                q = critic.q(p[:, None, None, :, :], f[:, :, :, None, :])  # member j: [B, K, i, j]
+                weight, err = masks, masks * (q - y[:, None, None, :]) ** 2
+            else:  # the joining member i only
+                q = critic.q(p[:, None], f)  # [B, K, N]
+                weight = jnp.broadcast_to(alive[:, None, :], q.shape)
+                err = weight * (q - y[:, None, :]) ** 2
+            axes = tuple(range(1, err.ndim))
+            per_transition = jnp.sum(err, axes) / jnp.maximum(jnp.sum(weight, axes), 1.0)
             loss = jnp.mean(batch.weights * per_transition)
             q_all = grand(critic, batch.obs, batch.actions, batch.alive)
             return loss, q_all
@@ -123,15 +150,15 @@ def make_smfmarl_agent(config, obs_dim: int, state_dim: int, team_size: int) -> 
         def objective_of(a):  # [B, N, d]
             fixed = jax.lax.stop_gradient(a)
             p_own = critic.members(batch.obs, a)  # [B, N, H], live for agent i's own term
-            others = masks * (1.0 - jnp.eye(n))[None, None]  # C_{k,i} without i
-            total = jnp.einsum("bkij,bjd->bkid", others, fixed) + a[:, None]
-            m_plus = total / jnp.maximum(count, 1.0)[..., None]
-            f = critic.field_term(m_plus, count / n)  # [B, K, N, H]
+            others, size = coalition_sums(u, fixed, batch.alive)  # C_{k,i} without i, held fixed
+            m_plus = (others + a[:, None]) / (size + 1.0)[..., None]
+            f = critic.field_term(m_plus, (size + 1.0) / n)  # [B, K, N, H]
             v = critic.q(p_own[:, None], f)  # [B, K, N]
             if config.member_weight > 0:  # static: weight 0 skips the members' pair terms
                 p_fixed = jax.lax.stop_gradient(critic.members(batch.obs, fixed))  # [B, N, H]
                 q_members = critic.q(p_fixed[:, None, None], f[:, :, :, None])  # [B, K, i, j]
-                v = v + config.member_weight * jnp.sum(others * q_members, -1)
+                without_i = masks * (1.0 - jnp.eye(n))[None, None]
+                v = v + config.member_weight * jnp.sum(without_i * q_members, -1)
             valid = jnp.broadcast_to(alive[:, None, :], v.shape)
             return jnp.sum(valid * v) / jnp.maximum(jnp.sum(valid), 1.0)
 

@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxswarm import networks
+from jaxswarm import networks, shapley
 from jaxswarm.algos import SMFMARLConfig, make_smfmarl
 from tests.algos.test_smfmarl import (
     OBS,
@@ -73,6 +73,8 @@ def test_config_validation():
         SMFMARLConfig(critic_view="both")
     with pytest.raises(ValueError, match="member_weight"):
         SMFMARLConfig(critic_view="agent", member_weight=-1.0)
+    with pytest.raises(ValueError, match="critic_members"):
+        SMFMARLConfig(critic_members="some")
 
 
 def test_member_weight_scales_only_the_members_term(built):
@@ -124,3 +126,40 @@ def test_coalition_value_is_the_sum_of_the_members_values(built):
     want = sum(float(critic.q(critic.members(obs[j], actions[j]), field)) for j in (0, 2, 3))
     np.testing.assert_allclose(value(member), want, rtol=1e-5)
     assert float(value(jnp.zeros(N, bool))) == 0.0  # the empty coalition has no members
+
+
+def test_joining_critic_regresses_only_the_member_who_joins():
+    """critic_members "joining": for each sample k and alive agent i, q(o_i, a_i, m, c) at the
+    mean field of C_{k,i} ∪ {i} (buffer actions) regresses onto y_i, here r_i (terminated);
+    the actor reads the same values as with "all"."""
+    config = dataclasses.replace(SMALL, member_weight=0.0, critic_members="joining")
+    algo = make_smfmarl(config, OBS, STATE, N)
+    state = algo.init(jax.random.key(0))
+    batch = make_batch(jax.random.key(10), terminated=1.0, reward=2.0)
+    batch = batch._replace(agent_reward=jax.random.normal(jax.random.key(11), (B, N)))
+    key = jax.random.key(12)
+    _, metrics, _ = jax.jit(algo.update)(state, batch, key)
+
+    critic_def, _ = networks.split(networks.MemberCritic(OBS, (16,), 8, rngs=networks.Rngs(0)))
+    critic = networks.merge(critic_def, jax.tree.map(lambda x: x[0], state.critic))
+    k = config.num_coalitions
+    keys = jax.random.split(jax.random.split(key)[0], B)  # the update's coalition draws
+    per_transition = []
+    for b in range(B):
+        alive = np.asarray(batch.alive[b])
+        u = np.asarray(shapley.coalition_ranks(keys[b], batch.alive[b], k))
+        actions = np.asarray(batch.actions[b])
+        errors = []
+        for s in range(k):
+            for i in np.flatnonzero(alive):
+                members = alive & (u[s] < u[s, i]) | (np.arange(N) == i)
+                field = critic.field_term(jnp.asarray(actions[members].mean(0)), members.sum() / N)
+                q = float(critic.q(critic.members(batch.obs[b, i], batch.actions[b, i]), field))
+                errors.append((q - float(batch.agent_reward[b, i])) ** 2)
+        per_transition.append(np.mean(errors))
+    np.testing.assert_allclose(metrics["critic_loss"], np.mean(per_transition), rtol=1e-5)
+
+    every = make_smfmarl(dataclasses.replace(config, critic_members="all"), OBS, STATE, N)
+    _, metrics_all, _ = jax.jit(every.update)(state, batch, key)
+    np.testing.assert_allclose(metrics_all["q_mean"], metrics["q_mean"], rtol=1e-6)
+    assert abs(float(metrics_all["critic_loss"] - metrics["critic_loss"])) > 1e-4
