@@ -2,8 +2,9 @@
 side, with its default settings and the trainer's batch, and two SMFMARL variants beside its
 default agent view: the team view (SPEC §2.3) and the agent view's joining-member critic. An
 off-policy update is one gradient step on `replay.batch_size` team transitions (the trainer
-makes `replay.updates_per_rollout` of them per collection phase); an on-policy update is the whole learning of one phase: its epochs and minibatches over
-`collect.rollout_len` x `collect.num_envs` team transitions.
+makes `replay.updates_per_rollout` of them per collection phase); an on-policy update is the
+whole learning of one phase: its epochs and minibatches over `collect.rollout_len` x
+`collect.num_envs` team transitions.
 
 Each (algorithm, team size) update is compiled (its compile time reported), run once, then timed
 `--repeats` times (best taken). Memory is XLA's figure for the compiled update: the temporary
