@@ -55,8 +55,8 @@ class SMFMARLConfig(common.ActorCriticConfig):
         member_weight: agent view: the weight of agent i's effect on the coalition's members
             in its actor objective (1: the Shapley marginal, 0: its own value only).
         critic_members: agent view: which members of each sampled coalition C_{k,i} ∪ {i}
-            the critic regresses onto their own returns: "all" (default, K·N² pairs an
-            update) or "joining" (agent i only, K·N pairs: the values the actor reads).
+            the critic regresses onto their own returns: "joining" (default: agent i only,
+            K·N pairs an update, the values the actor reads) or "all" (every member, K·N²).
         critic_loss: team view: "coalition_td" (default) or "sum_td" (the SQDDPG form).
         embed_dim: team view: width of the learned member features φ(o_j, a_j) a coalition
             averages.
@@ -66,7 +66,7 @@ class SMFMARLConfig(common.ActorCriticConfig):
     critic_view: Literal["team", "agent"] = "agent"
     head_width: int = 32
     member_weight: float = 0.0
-    critic_members: Literal["all", "joining"] = "all"
+    critic_members: Literal["joining", "all"] = "joining"
     critic_loss: Literal["coalition_td", "sum_td"] = "coalition_td"
     embed_dim: int = 16
 
@@ -76,7 +76,7 @@ class SMFMARLConfig(common.ActorCriticConfig):
             (self.critic_view in ("team", "agent"), "critic_view must be team or agent"),
             (self.head_width >= 1, "head_width must be >= 1"),
             (self.member_weight >= 0, "member_weight must be >= 0"),
-            (self.critic_members in ("all", "joining"), "critic_members must be all or joining"),
+            (self.critic_members in ("joining", "all"), "critic_members must be joining or all"),
             (
                 self.critic_loss in ("coalition_td", "sum_td"),
                 "critic_loss must be coalition_td or sum_td",

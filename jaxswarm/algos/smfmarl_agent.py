@@ -1,6 +1,6 @@
 """SMFMARL with a per-agent decomposed coalition value (`SMFMARLConfig.critic_view = "agent"`).
 
-The team view (the default, `jaxswarm.algos.smfmarl`) learns one coalition value v(s, m, c) per
+The team view (SPEC §2.3, `jaxswarm.algos.smfmarl`) learns one coalition value v(s, m, c) per
 team state from the team reward. Here a coalition's value is the sum of its members' own
 values, each from the member's own observation and action and the coalition's mean field
 (eq. 13, mean of the members' actions, and the size fraction c):
@@ -12,15 +12,17 @@ already there:
 
     v(C ∪ i) − v(C) = q(o_i, a_i, m⁺, c⁺) + Σ_{j ∈ C} [q(o_j, a_j, m⁺, c⁺) − q(o_j, a_j, m⁻, c⁻)].
 
-Critic (`critic_members`): with "all" (the default) every member j of every sampled coalition
-C⁺_{k,i} = C_{k,i} ∪ {i} regresses q(o_j, a_j, m_C, c_C) (buffer actions) onto its own return
-y_j = r_j + γ (1 − terminated) alive′_j q̄(o′_j, ā′_j, m′, N′_alive/N), the bootstrap taken in the
+Critic (`critic_members`): with "joining" (the default) the member who joins each sampled
+coalition, agent i, regresses q(o_i, a_i, m_{C⁺_{k,i}}, c_{C⁺_{k,i}}) (buffer actions,
+C⁺_{k,i} = C_{k,i} ∪ {i}) onto its own return
+y_i = r_i + γ (1 − terminated) alive′_i q̄(o′_i, ā′_i, m′, N′_alive/N), the bootstrap taken in the
 grand coalition of the target actor's actions at s′ (the minimum over target critics with
-`num_critics 2`): K·N² (coalition, member) pairs an update. With "joining" only the member who
-joins, agent i, regresses q(o_i, a_i, m_{C⁺_{k,i}}, c_{C⁺_{k,i}}) onto y_i: K·N pairs, the ones
-the actor queries. Actor: maximise the mean over alive i and samples k of v(C_{k,i} ∪ i) with
-agent i's action from μ_θ(o_i) and the members' current-policy actions held by
-`stop_gradient`; v(C_{k,i}) does not depend on a_i. `member_weight` scales the members' term
+`num_critics 2`): K·N (coalition, member) pairs an update, the ones the actor queries. With
+"all" every member j of every C⁺_{k,i} regresses q(o_j, a_j, m_C, c_C) onto y_j: K·N² pairs.
+
+Actor: maximise the mean over alive i and samples k of v(C_{k,i} ∪ i) with agent i's action
+from μ_θ(o_i) and the members' current-policy actions held by `stop_gradient`; v(C_{k,i}) does
+not depend on a_i. `member_weight` scales the members' term
 (1: the Shapley marginal; 0: agent i's own value only). With K = 0 every agent's one coalition
 is the grand coalition of the alive team: mean field alone, no Shapley sampling.
 
