@@ -22,9 +22,9 @@ grand coalition of the target actor's actions at s′ (the minimum over target c
 
 Actor: maximise the mean over alive i and samples k of v(C_{k,i} ∪ i) with agent i's action
 from μ_θ(o_i) and the members' current-policy actions held by `stop_gradient`; v(C_{k,i}) does
-not depend on a_i. `member_weight` scales the members' term
-(1: the Shapley marginal; 0: agent i's own value only). With K = 0 every agent's one coalition
-is the grand coalition of the alive team: mean field alone, no Shapley sampling.
+not depend on a_i. `member_weight` scales the members' term (1: the Shapley marginal; 0: agent
+i's own value only). With K = 0 every agent's one coalition is the grand coalition of the alive
+team: mean field alone, no Shapley sampling.
 
 q is `networks.MemberCritic`: w·relu(P(o_j, a_j) + M(m, c)) + b with P computed once per agent
 and the linear M once per coalition, so every (coalition, member) pair costs O(head_width). The
