@@ -1,5 +1,5 @@
 """Training throughput against device count: `jaxswarm train`'s compiled chunk (the runner's
-own programs, `jaxswarm.sharding`) on 1, 2 and 4 devices.
+own programs, `jaxswarm.training.sharding`) on 1, 2 and 4 devices.
 
 Each (devices, seeds) case runs in a fresh process; on a CPU the process gets that many fake
 devices (`--xla_force_host_platform_device_count`), which share the machine's cores, so the
@@ -37,8 +37,8 @@ def case(devices: int, seeds: int, chunk_env_steps: int, repeats: int) -> dict:
     """One case, in this process (which has `devices` devices)."""
     from bench_gpu import time_chunk
 
-    from jaxswarm import sharding
-    from jaxswarm.config import TrainConfig, override
+    from jaxswarm.training import sharding
+    from jaxswarm.training.config import TrainConfig, override
 
     config = TrainConfig(devices=devices, num_seeds=seeds, chunk_env_steps=chunk_env_steps)
     config = override(config, {"collect.warmup_env_steps": 0})

@@ -35,8 +35,8 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from bench_env import jaxswarm_rollout  # noqa: E402
 
 import jaxswarm  # noqa: E402
-from jaxswarm import runner  # noqa: E402
-from jaxswarm.config import TrainConfig, override  # noqa: E402
+from jaxswarm.runs.programs import compiled  # noqa: E402
+from jaxswarm.training.config import TrainConfig, override  # noqa: E402
 
 TINY = {  # the tiny profile's config: tests/tiny.py's, whose programs the tests have compiled
     "env.team_size": 2, "env.n_obs": 2, "env.n_obs_allies": 1, "collect.num_envs": 4,
@@ -88,8 +88,8 @@ def seconds(fn) -> float:
 def time_chunk(config: TrainConfig, repeats: int) -> tuple[float, float]:
     """(seconds of the first call, compilation included; best seconds of `repeats` more) of
     the chunk `jaxswarm train` runs for `config`: the runner's programs, over its seeds."""
-    _, programs = runner._compiled(config)
-    state = programs.init(jax.random.split(jax.random.key(0), config.num_seeds))
+    _, programs = compiled(config)
+    state = programs.init(jax.random.split(jax.random.key(0), config.num_seeds)).train
     times = []
     for _ in range(1 + repeats):  # each chunk takes the last one's state (it donates its input)
         t0 = time.perf_counter()

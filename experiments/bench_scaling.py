@@ -1,6 +1,6 @@
 """Cost of one update against team size: every registered algorithm at 5, 15, 50 and 100 UAVs a
 side, with its default settings and the trainer's batch, and two SMFMARL variants beside its
-default agent view: the team view (SPEC §2.3) and the agent view's every-member critic. An
+default agent view: the team view (docs/model.md §2.3) and the agent view's every-member critic. An
 off-policy update is one gradient step on `replay.batch_size` team transitions (the trainer
 makes `replay.updates_per_rollout` of them per collection phase); an on-policy update is the
 whole learning of one phase: its epochs and minibatches over `collect.rollout_len` x
@@ -32,8 +32,8 @@ import tyro
 
 from jaxswarm.algos import TeamBatch
 from jaxswarm.algos.onpolicy import OnPolicyConfig
-from jaxswarm.config import ALGORITHMS, TrainConfig
 from jaxswarm.env import GLOBAL_DIM, PursuitEvasion
+from jaxswarm.training.config import ALGORITHMS, TrainConfig
 
 # variants beside the registered algorithms: name -> (algorithm, its section's overrides)
 VARIANTS = {

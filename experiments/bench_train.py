@@ -23,10 +23,10 @@ import time
 import jax
 import tyro
 
-from jaxswarm.config import TrainConfig, override
-from jaxswarm.presets import preset
-from jaxswarm.replay import buffer_bytes
-from jaxswarm.train import make_train
+from jaxswarm.training.config import TrainConfig, override
+from jaxswarm.training.presets import preset
+from jaxswarm.training.replay import buffer_bytes
+from jaxswarm.training.train import make_train
 
 PEER_HEAD_WIDTH = 64
 

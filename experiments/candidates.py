@@ -11,8 +11,6 @@ Restores the last checkpoint's whole train state (the replay buffer included).
 from __future__ import annotations
 
 import dataclasses
-import json
-import os
 import sys
 
 import jax
@@ -29,31 +27,21 @@ class Args:
 
 
 def main(args: Args) -> list[dict]:
-    from jaxswarm import selection
-    from jaxswarm.checkpoint import Checkpointer
-    from jaxswarm.config import SELECTION_RIVALS, config_from_dict
-    from jaxswarm.evaluate import matches
-    from jaxswarm.policies import REFERENCE_POLICIES
-    from jaxswarm.train import make_train
+    from jaxswarm.evaluation.evaluate import matches
+    from jaxswarm.evaluation.policies import REFERENCE_POLICIES
+    from jaxswarm.runs.load import load_run_state
+    from jaxswarm.runs.rundir import RunDir
+    from jaxswarm.training import selection
+    from jaxswarm.training.config import SELECTION_RIVALS
 
-    config_path = os.path.join(args.run_dir, "config.json")
-    if not os.path.exists(config_path):
-        raise FileNotFoundError(f"{args.run_dir} is not a training run (no config.json)")
+    cfg = RunDir(args.run_dir).read_config()
     if args.episodes < 2 or args.episodes % 2:
         raise ValueError(f"--episodes must be even and >= 2, got {args.episodes}")
-    with open(config_path) as f:
-        cfg = config_from_dict(json.load(f))
     if not cfg.select.candidates:
         raise ValueError(f"{args.run_dir} was trained with select.candidates 0: no candidates")
     if not 0 <= args.seed_index < cfg.num_seeds:
         raise ValueError(f"--seed-index must be in [0, {cfg.num_seeds}), got {args.seed_index}")
-    trainer = make_train(cfg)
-    like = jax.vmap(trainer.init)(jax.random.split(jax.random.key(0), cfg.num_seeds))
-    ckpt = Checkpointer(args.run_dir)
-    try:
-        step, state = ckpt.restore(like)
-    finally:
-        ckpt.close()
+    trainer, step, state = load_run_state(args.run_dir)
     state = jax.tree.map(lambda x: x[args.seed_index], state)
     rivals = {name: (REFERENCE_POLICIES[name], None) for name in SELECTION_RIVALS}
     policy = trainer.algo.policy

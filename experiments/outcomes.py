@@ -9,8 +9,6 @@ had its catcher locked in the same step (head-on, each in the other's pursuit co
 from __future__ import annotations
 
 import dataclasses
-import json
-import os
 import sys
 
 import jax
@@ -29,7 +27,7 @@ class Args:
 def outcomes(env, params, red, blue, keys, learner_team: int) -> dict[str, float]:
     """Means over episodes, from the learner's side (team `learner_team`); the "not won" entries
     are over the episodes the learner did not win."""
-    from jaxswarm.rollout import play_episode
+    from jaxswarm.evaluation.rollout import play_episode
 
     mine = env.team_ids == learner_team
 
@@ -73,14 +71,11 @@ def outcomes(env, params, red, blue, keys, learner_team: int) -> dict[str, float
 
 
 def main(args: Args) -> dict:
-    import jaxswarm
-    from jaxswarm.config import config_from_dict
-    from jaxswarm.policies import get_policy
-    from jaxswarm.train import make_train
+    from jaxswarm.evaluation.policies import get_policy
+    from jaxswarm.runs.load import load_policy, load_trainer
 
-    policy, params = jaxswarm.load_policy(args.run_dir)  # clear errors for a bad run_dir
-    with open(os.path.join(args.run_dir, "config.json")) as f:
-        trainer = make_train(config_from_dict(json.load(f)))  # the run's env and params
+    policy, params = load_policy(args.run_dir)  # clear errors for a bad run_dir
+    _, trainer = load_trainer(args.run_dir)  # the run's env and params
     env, env_params = trainer.env, trainer.params
     learner, rival = (policy, params), (get_policy(args.opponent), None)
     keys = jax.random.split(jax.random.key(args.seed), args.episodes)

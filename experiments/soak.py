@@ -21,6 +21,8 @@ import time
 
 import tyro
 
+from jaxswarm.runs.rundir import RunDir
+
 
 @dataclasses.dataclass(frozen=True)
 class Args:
@@ -55,19 +57,13 @@ def du_mib(path: str) -> float:
 
 
 def chunks_done(out: str) -> int:
-    try:
-        with open(os.path.join(out, "metrics.jsonl")) as f:
-            return sum(1 for line in f if line.strip())
-    except FileNotFoundError:
-        return 0
+    return len(RunDir(out).read_metrics())  # one seed: a line a chunk
 
 
 def main(args: Args) -> dict:
     command = [sys.executable, "-m", "jaxswarm", "train", "--out", args.out, "--overwrite",
                "--total-env-steps", str(args.total_env_steps)]  # fmt: skip
-    stale = os.path.join(args.out, "metrics.jsonl")  # a run there: its chunks are not this one's
-    if os.path.exists(stale):
-        os.remove(stale)
+    RunDir(args.out).delete_run()  # a run there: its chunks are not this one's
     child = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     t0, samples = time.perf_counter(), []
     while child.poll() is None:

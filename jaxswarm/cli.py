@@ -18,7 +18,8 @@ import time
 
 import tyro
 
-from jaxswarm.policies import REFERENCE_POLICIES
+from jaxswarm.env import N_OBS, N_OBS_ALLIES, TEAM_SIZE, EnvParams
+from jaxswarm.evaluation.policies import REFERENCE_POLICIES
 
 WINNERS = {0: "red", 1: "blue", -1: "draw", -2: "not over"}
 
@@ -32,11 +33,11 @@ class RenderConfig:
     blue: str = "pursuit"
     """Blue camp's policy: random, pursuit or evade."""
     seed: int = 0
-    n_red: int = 15
-    n_blue: int = 15
-    n_obs: int = 5
-    n_obs_allies: int = 4
-    steps: int = 100
+    n_red: int = TEAM_SIZE
+    n_blue: int = TEAM_SIZE
+    n_obs: int = N_OBS
+    n_obs_allies: int = N_OBS_ALLIES
+    steps: int = EnvParams.max_steps
     """Episode length (EnvParams.max_steps)."""
     out: str = "runs/render"
     """Directory for engagement.gif, snapshots.png and summary.json."""
@@ -66,9 +67,9 @@ def render(cfg: RenderConfig) -> dict:
 
     from jaxswarm.env import PursuitEvasion
     from jaxswarm.env.render import save_animation, save_snapshots
-    from jaxswarm.policies import get_policy
-    from jaxswarm.rollout import play_episode
-    from jaxswarm.runner import write_json
+    from jaxswarm.evaluation.policies import get_policy
+    from jaxswarm.evaluation.rollout import play_episode
+    from jaxswarm.runs.rundir import write_json
 
     env = PursuitEvasion(cfg.n_red, cfg.n_blue, cfg.n_obs, cfg.n_obs_allies)
     params = env.default_params.replace(max_steps=cfg.steps)
@@ -112,9 +113,9 @@ def render(cfg: RenderConfig) -> dict:
 
 def train(args) -> dict:
     """`jaxswarm train`: the run of a config (`jaxswarm.run`), over several processes when a
-    coordinator is given (`jaxswarm.sharding.initialize`); returns its final.json."""
-    from jaxswarm import sharding
-    from jaxswarm.runner import run
+    coordinator is given (`jaxswarm.training.sharding.initialize`); returns its final.json."""
+    from jaxswarm.runs.runner import run
+    from jaxswarm.training import sharding
 
     config, overwrite, processes = args
     sharding.initialize(*processes)
@@ -122,9 +123,10 @@ def train(args) -> dict:
 
 
 def parse_train_args(args: list[str]):
-    """`jaxswarm train` arguments: `--preset NAME` (see `jaxswarm.presets`; default "default",
-    `TrainConfig()`) picks the starting config, every other flag overrides a field of it."""
-    from jaxswarm import presets
+    """`jaxswarm train` arguments: `--preset NAME` (see `jaxswarm.training.presets`; default
+    "default", `TrainConfig()`) picks the starting config, every other flag overrides a field
+    of it."""
+    from jaxswarm.training import presets
 
     parser = argparse.ArgumentParser(add_help=False, allow_abbrev=False, exit_on_error=False)
     parser.add_argument("--preset", default="default")
@@ -135,7 +137,8 @@ def parse_train_args(args: list[str]):
     name = known.preset
     base = presets.preset(name)
     description = (
-        f"Train by self-play (preset {name}; --preset default or paper, see jaxswarm.presets). "
+        f"Train by self-play (preset {name}; --preset default or paper, see "
+        "jaxswarm.training.presets). "
         "Writes config.json, sessions.jsonl, metrics.jsonl, curves.png, final.json and "
         "checkpoints/ to --out; --overwrite replaces a run there (those files only); --coordinator "
         "HOST:PORT --num-processes N --process-id I run it as one of N processes."
@@ -171,13 +174,13 @@ def parse_render_args(args: list[str]) -> RenderConfig:
 
 
 def parse_tournament_args(args: list[str]):
-    from jaxswarm.tournament import TournamentConfig
+    from jaxswarm.analysis.tournament import TournamentConfig
 
     return tyro.cli(TournamentConfig, args=args, prog="jaxswarm tournament")
 
 
 def tournament(cfg) -> list[dict]:
-    from jaxswarm.tournament import tournament as play
+    from jaxswarm.analysis.tournament import tournament as play
 
     return play(cfg)
 

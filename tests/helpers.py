@@ -72,7 +72,7 @@ def jitted(env, method: str):
 def tiny_config(**changes):
     """A training run small enough to compile and run in seconds: 2v2, 4 envs, 96-step chunks
     (4 chunks), tiny networks; `changes` are dotted overrides ({"replay.prioritised": True})."""
-    from jaxswarm.config import override
+    from jaxswarm.training.config import override
     from tests.tiny import TINY
 
     return override(TINY, changes) if changes else TINY

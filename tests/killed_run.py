@@ -16,9 +16,9 @@ import sys
 import jax
 import numpy as np
 
-from jaxswarm import runner
-from jaxswarm.checkpoint import Checkpointer
 from jaxswarm.cli import main
+from jaxswarm.runs.checkpoint import Checkpointer
+from jaxswarm.runs.programs import Programs
 
 
 def _die():
@@ -41,7 +41,7 @@ def _kill_after(fn, when):
 
 def arm(moment: str) -> None:
     what, _, n = moment.partition(":")
-    init = runner._Programs.__init__
+    init = Programs.__init__
 
     if what == "chunk":
 
@@ -51,7 +51,7 @@ def arm(moment: str) -> None:
             index = lambda state: int(np.asarray(jax.device_get(state.env_steps))[0]) // steps
             self.chunk = _kill_after(self.chunk, lambda state: index(state) + 1 == int(n))
 
-        runner._Programs.__init__ = programs_init
+        Programs.__init__ = programs_init
     elif what == "checkpoint":
         save = Checkpointer.save
         Checkpointer.save = _kill_after(save, lambda self, step, *_: step == int(n))
@@ -61,7 +61,7 @@ def arm(moment: str) -> None:
             init(self, trainer, *args)
             self.final = _kill_after(self.final, lambda *_: True)
 
-        runner._Programs.__init__ = programs_init
+        Programs.__init__ = programs_init
     else:
         raise SystemExit(f"unknown moment {moment!r}")
 

@@ -33,10 +33,10 @@ def placement(config) -> tuple[dict, object, object]:
     import jax
     import numpy as np
 
-    from jaxswarm import runner
+    from jaxswarm.runs.programs import compiled, program_key
 
-    _, programs = runner._compiled(runner._program_key(config))
-    state = programs.init(jax.vmap(jax.random.key)(np.arange(config.num_seeds)))
+    _, programs = compiled(program_key(config))
+    state = programs.init(jax.vmap(jax.random.key)(np.arange(config.num_seeds))).train
     chunk = programs.chunk.lower(state).compile()
     text = chunk.as_text()
     return (
@@ -58,8 +58,9 @@ def process(out: str, port: int, index: int) -> None:
     os.environ["XLA_FLAGS"] = (flags + " --xla_force_host_platform_device_count=2").strip()
     import numpy as np
 
-    from jaxswarm import runner, sharding
     from jaxswarm.cli import main
+    from jaxswarm.runs.programs import compiled
+    from jaxswarm.training import sharding
     from tests.helpers import tiny_config
     from tests.tiny import TINY_ARGS
 
@@ -80,7 +81,7 @@ def process(out: str, port: int, index: int) -> None:
     metrics = sharding.to_host(metrics)
     seeds["chunk_metrics"] = {k: np.asarray(v).tolist() for k, v in metrics.items()}
     try:  # a batch that four devices cannot split
-        runner._compiled(tiny_config(devices=4, **{"replay.batch_size": 6}))
+        compiled(tiny_config(devices=4, **{"replay.batch_size": 6}))
         refused = None
     except ValueError as err:
         refused = str(err)

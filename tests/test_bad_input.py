@@ -8,11 +8,11 @@ import jax.numpy as jnp
 import pytest
 
 import jaxswarm
-from jaxswarm import runner
-from jaxswarm.checkpoint import Checkpointer
 from jaxswarm.cli import main
-from jaxswarm.config import CollectConfig, TrainConfig, config_from_dict, override
 from jaxswarm.env import EnvParams, PursuitEvasion, validate_params
+from jaxswarm.runs import runner
+from jaxswarm.runs.rundir import RunDir
+from jaxswarm.training.config import CollectConfig, TrainConfig, config_from_dict, override
 from tests.helpers import tiny_config
 
 DOC = pathlib.Path(__file__).resolve().parents[1] / "docs" / "reliability.md"
@@ -195,7 +195,7 @@ def dirs(tmp_path):
     run, empty = tmp_path / "run", tmp_path / "empty"
     run.mkdir()
     empty.mkdir()
-    runner._open_run_dir(TrainConfig(out=str(run)))
+    runner.open_run_dir(RunDir(str(run)), TrainConfig(out=str(run)))
     return {"RUN": str(run), "EMPTY": str(empty)}
 
 
@@ -217,15 +217,15 @@ def test_a_run_directory_is_replaced_only_with_overwrite(dirs):
     run = pathlib.Path(dirs["RUN"])
     (run / "metrics.jsonl").write_text('{"chunk": 1}\n')
     (run / "notes.txt").write_text("mine")
-    runner._open_run_dir(TrainConfig(out=str(run), algo="mfac"), overwrite=True)
+    runner.open_run_dir(RunDir(str(run)), TrainConfig(out=str(run), algo="mfac"), overwrite=True)
     assert sorted(p.name for p in run.iterdir()) == ["config.json", "notes.txt"]
     assert json.loads((run / "config.json").read_text())["algo"] == "mfac"
 
 
 def foreign_checkpoint(run: pathlib.Path) -> None:
     """A run directory of the tiny config whose checkpoint holds another config's policy."""
-    runner._open_run_dir(tiny_config(out=str(run)))
-    ckpt = Checkpointer(str(run))
+    runner.open_run_dir(RunDir(str(run)), tiny_config(out=str(run)))
+    ckpt = RunDir(str(run)).checkpointer()
     ckpt.save(1, {"w": jnp.zeros(3)}, {"actor": {"kernel": jnp.zeros((5, 2))}})
     ckpt.wait()
     ckpt.close()

@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxswarm.checkpoint import Checkpointer
+from jaxswarm.runs.checkpoint import Checkpointer
 
 
 def tree(scale=1.0):
@@ -23,7 +23,7 @@ def test_round_trip_keeps_values_dtypes_and_typed_keys(tmp_path):
         ckpt.save(step, tree(step), {"p": jnp.full(2, float(step))})
     ckpt.wait()
     assert ckpt.latest_step() == 3
-    assert sorted(p.name for p in (tmp_path / "checkpoints").iterdir()) == ["2", "3"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["2", "3"]
     step, restored = ckpt.restore(tree(0.0))
     assert step == 3
     np.testing.assert_array_equal(restored["w"], tree(3.0)["w"])

@@ -4,7 +4,7 @@ import dataclasses
 
 import pytest
 
-from jaxswarm.config import (
+from jaxswarm.training.config import (
     ALGORITHMS,
     TrainConfig,
     config_from_dict,
@@ -79,7 +79,7 @@ def test_help_has_at_most_30_fields_before_the_algorithm_sections():
 
 def test_the_cli_parses_sections_and_presets():
     from jaxswarm.cli import parse_train_args
-    from jaxswarm.presets import paper
+    from jaxswarm.training.presets import paper
     from tests.tiny import TINY_ARGS
 
     assert parse_train_args([]) == TrainConfig()

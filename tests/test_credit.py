@@ -4,20 +4,22 @@ import jax
 import numpy as np
 import pytest
 
-from jaxswarm import credit, runner
-from jaxswarm.checkpoint import Checkpointer
-from jaxswarm.train import make_train
+from jaxswarm.analysis import credit
+from jaxswarm.runs import runner
+from jaxswarm.runs.programs import make_init
+from jaxswarm.runs.rundir import RunDir
+from jaxswarm.training.train import make_train
 from tests.helpers import tiny_config
 
 
 def make_learner_run(path, algo, **changes):
-    """A run directory whose checkpoint holds an untrained learner's whole train state."""
+    """A run directory whose checkpoint holds an untrained learner's whole run state."""
     config = tiny_config(**{"algo": algo, "out": str(path), "env.team_size": 4, **changes})
-    runner._open_run_dir(config)
+    runner.open_run_dir(RunDir(str(path)), config)
     trainer = make_train(config)
-    state = jax.jit(jax.vmap(trainer.init))(jax.random.key(3)[None])
-    ckpt = Checkpointer(str(path))
-    ckpt.save(1, state, jax.vmap(trainer.policy)(state))
+    state = jax.jit(make_init(trainer))(jax.random.key(3)[None])
+    ckpt = RunDir(str(path)).checkpointer()
+    ckpt.save(1, state, jax.vmap(trainer.policy)(state.train))
     ckpt.wait()
     ckpt.close()
     return str(path)

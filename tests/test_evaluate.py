@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from jaxswarm.env import PursuitEvasion
-from jaxswarm.evaluate import match, matches
-from jaxswarm.policies import get_policy
-from jaxswarm.rollout import play_episode, play_episodes
+from jaxswarm.evaluation.evaluate import match, matches
+from jaxswarm.evaluation.policies import get_policy
+from jaxswarm.evaluation.rollout import play_episode, play_episodes
 
 ENV = PursuitEvasion(3, 3, 2, 1)
 # short, close engagements so that episodes end in every way within the horizon

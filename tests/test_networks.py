@@ -4,7 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxswarm import networks
+from jaxswarm.algos import networks
 
 OBS, STATE, H = 20, 28, 8
 
@@ -59,8 +59,7 @@ def test_member_critic_field_term_is_linear_and_members_are_per_agent():
 def test_body_frame_gives_the_signed_bearing_of_each_slot():
     """body_frame(o) appends each slot's (forward, left) offset and unit bearing in the UAV's
     own frame, and the direction home; a target 45° to the left of the nose reads (1, 1)/√2."""
-    from jaxswarm.env.observation import OWN_DIM, SLOT_DIM
-    from jaxswarm.networks import body_frame, body_frame_dim
+    from jaxswarm.env.observation import OWN_DIM, SLOT_DIM, body_frame, body_frame_dim
 
     heading = 0.3
     obs = np.zeros(OWN_DIM + 2 * SLOT_DIM, np.float32)

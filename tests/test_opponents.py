@@ -4,7 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxswarm import opponents
+from jaxswarm.training import opponents
 
 
 def test_a_single_snapshot_is_always_the_one_replaced():

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from jaxswarm.env import PursuitEvasion
-from jaxswarm.policies import get_policy, pursuit_policy, random_policy
-from jaxswarm.rollout import play_episode
+from jaxswarm.evaluation.policies import get_policy, pursuit_policy, random_policy
+from jaxswarm.evaluation.rollout import play_episode
 from tests.helpers import NEVER, quiet_params
 
 

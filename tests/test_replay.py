@@ -4,7 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxswarm.replay import buffer_bytes, make_replay
+from jaxswarm.training.replay import buffer_bytes, make_replay
 
 ITEM = {"x": jnp.zeros(3), "i": jnp.int32(0)}
 

@@ -6,8 +6,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxswarm.env import PursuitEvasion
-from jaxswarm.policies import get_policy
-from jaxswarm.rollout import joint_actions, play_episode
+from jaxswarm.evaluation.policies import get_policy
+from jaxswarm.evaluation.rollout import joint_actions, play_episode
 
 ENV = PursuitEvasion(3, 3, 2, 1)
 PARAMS = ENV.default_params.replace(max_steps=40, spawn_separation=250.0, catch_threshold=0.5)

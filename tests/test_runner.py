@@ -16,9 +16,11 @@ import numpy as np
 import pytest
 
 import jaxswarm
-from jaxswarm import runner
-from jaxswarm.checkpoint import Checkpointer
 from jaxswarm.cli import main
+from jaxswarm.runs import runner
+from jaxswarm.runs.checkpoint import Checkpointer
+from jaxswarm.runs.programs import compiled, program_key
+from jaxswarm.runs.rundir import RunDir
 from tests.helpers import tiny_config
 from tests.tiny import TINY_ARGS
 
@@ -96,7 +98,7 @@ def test_the_output_policy_is_what_load_policy_reads(result):
     fn, own = res.policy()
     for a, b in zip(jax.tree.leaves(params), jax.tree.leaves(own)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
-    obs = jax.random.normal(jax.random.key(0), (2, res.state.obs.shape[-1]))
+    obs = jax.random.normal(jax.random.key(0), (2, res.state.train.obs.shape[-1]))
     actions = policy(params, obs, jax.random.key(1))
     assert actions.shape == (2, 2) and np.all(np.abs(np.asarray(actions)) <= 1)
 
@@ -142,17 +144,18 @@ def test_a_chunk_updates_the_state_in_place_and_never_under_a_checkpoint_write(r
     chunk that starts while an asynchronous save still writes the state leaves what is saved
     intact: the checkpoint restores to the state as it was."""
     _, config, res = result
-    _, programs = runner._compiled(runner._program_key(config))
+    _, programs = compiled(program_key(config))
     state = programs.init(jax.vmap(jax.random.key)(np.arange(config.num_seeds)))
-    state, _ = programs.chunk(state)
-    old = state
-    state, _ = programs.chunk(state)
+    train, _ = programs.chunk(state.train)
+    old = train
+    train, _ = programs.chunk(train)
     assert all(x.is_deleted() for x in jax.tree.leaves(old))
+    state = state.replace(train=train)
     saved = [np.array(raw(x)) for x in jax.tree.leaves(state)]  # host copies
     ckpt = Checkpointer(str(tmp_path), keep=2)
     ckpt.save(2, state, programs.output(state))
     for _ in range(2):  # chunks while the save may still be writing
-        state, _ = programs.chunk(state)
+        train, _ = programs.chunk(train)
     ckpt.wait()
     _, restored = ckpt.restore(res.state)
     ckpt.close()
@@ -202,7 +205,7 @@ def test_a_run_killed_three_times_resumes_to_the_uninterrupted_result(result, tm
     assert sessions[0]["argv"][1] == "chunk:4"  # each session's command line
     states = []
     for run in (out, whole):
-        ckpt = Checkpointer(str(run))
+        ckpt = RunDir(str(run)).checkpointer()
         states.append(ckpt.restore(res.state))
         ckpt.close()
     (step, state), (step_whole, state_whole) = states
@@ -228,7 +231,7 @@ def test_a_run_over_two_processes_of_two_devices_is_the_one_device_run(result, t
     assert placed["processes"] == [0, 0]  # both processes exited 0
     envs = placed["envs"]  # as process 0 holds it: two of the four devices
     assert envs["devices"] == 4 and envs["all_reduce"]
-    assert envs["obs"] == [[1, 1, 4, res.state.obs.shape[-1]]] * 2  # [seed, env, agent, obs]
+    assert envs["obs"] == [[1, 1, 4, res.state.train.obs.shape[-1]]] * 2  # [seed, env, agent, obs]
     assert [shape[2] for shape in envs["buffer_items"]] == [64] * 2  # 256 items a device
     assert len({tuple(s) for s in envs["params"]}) == 1 and len(envs["params"]) == 2
 
@@ -242,11 +245,13 @@ def test_a_run_over_two_processes_of_two_devices_is_the_one_device_run(result, t
         assert final(tmp_path / run)["eval"] == final(whole)["eval"], run
     sessions = (tmp_path / "resumed" / "sessions.jsonl").read_text().splitlines()
     assert [json.loads(s)["start_chunk"] for s in sessions] == [0, 3]
-    ckpt = Checkpointer(str(tmp_path / "processes"))  # saved from 4 devices, restored on one
+    ckpt = RunDir(str(tmp_path / "processes")).checkpointer()  # from 4 devices, onto one
     step, state = ckpt.restore(res.state)
     ckpt.close()
-    assert step == 4 and state.obs.sharding.device_set == res.state.obs.sharding.device_set
-    for a, b in zip(jax.tree.leaves(state.algo), jax.tree.leaves(res.state.algo), strict=True):
+    devices = lambda s: s.train.obs.sharding.device_set
+    assert step == 4 and devices(state) == devices(res.state)
+    leaves = lambda s: jax.tree.leaves(s.train.algo)
+    for a, b in zip(leaves(state), leaves(res.state), strict=True):
         close(np.asarray(a), np.asarray(b))
 
     seeds = placed["seeds"]
@@ -267,7 +272,7 @@ def test_a_diverged_run_stops_with_one_line_and_resumes_from_its_last_good_check
     1, writes that chunk's metrics but no checkpoint of it, and a resume from the checkpoint
     before gives the uninterrupted run's result."""
     out, config, res = result
-    _, programs = runner._compiled(runner._program_key(config))  # the CLI run's programs
+    _, programs = compiled(program_key(config))  # the CLI run's programs
     chunk = programs.chunk
 
     def train(run_dir, poisoned_chunk):

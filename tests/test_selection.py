@@ -4,8 +4,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxswarm import selection
-from jaxswarm.train import make_train
+from jaxswarm.training import selection
+from jaxswarm.training.train import make_train
 from tests.helpers import tiny_config
 
 rates = lambda r, p: {"random": jnp.float32(r), "pursuit": jnp.float32(p)}

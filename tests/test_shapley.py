@@ -1,4 +1,4 @@
-"""Coalition sampling and Shapley credit (SPEC §2.1, eq. 6, 13, 14)."""
+"""Coalition sampling and Shapley credit (docs/model.md §2.1, eq. 6, 13, 14)."""
 
 import math
 
@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from jaxswarm import shapley
+from jaxswarm.algos import shapley
 
 
 def value_fn(mean, frac):

@@ -8,11 +8,11 @@ import jax
 import jax.numpy as jnp
 import pytest
 
-from jaxswarm import runner
-from jaxswarm.checkpoint import Checkpointer
+from jaxswarm.analysis.tournament import TournamentConfig, entrant_names, load_entrants
 from jaxswarm.cli import main
-from jaxswarm.evaluate import match
-from jaxswarm.tournament import TournamentConfig, entrant_names, load_entrants
+from jaxswarm.evaluation.evaluate import match
+from jaxswarm.runs import runner
+from jaxswarm.runs.rundir import RunDir
 from tests.helpers import tiny_config
 
 EPISODES = 4
@@ -21,14 +21,14 @@ EPISODES = 4
 def make_run(path, algo, **changes):
     """A run directory as `jaxswarm train` leaves it, with an untrained policy: config.json and a
     checkpoint whose "policy" item is the algorithm's initial policy of each seed."""
-    from jaxswarm.train import make_train
+    from jaxswarm.training.train import make_train
 
     config = tiny_config(algo=algo, out=str(path), **changes)
-    runner._open_run_dir(config)
+    runner.open_run_dir(RunDir(str(path)), config)
     algo = make_train(config).algo
     keys = jax.random.split(jax.random.key(7), config.num_seeds)
     policy = jax.vmap(lambda k: algo.policy_params(algo.init(k)))(keys)
-    ckpt = Checkpointer(str(path))
+    ckpt = RunDir(str(path)).checkpointer()
     ckpt.save(1, {"step": jnp.zeros(1)}, policy)
     ckpt.wait()
     ckpt.close()

@@ -1,14 +1,14 @@
-"""The self-play trainer (SPEC §2.4) on a tiny config. The module compiles one chunk, vmapped
-over seeds as `jaxswarm.run` runs it, of QMIX (a second algorithm on the trainer)."""
+"""The self-play trainer (docs/model.md §2.4) on a tiny config. The module compiles one chunk,
+vmapped over seeds as `jaxswarm.run` runs it, of QMIX (a second algorithm on the trainer)."""
 
 import chex
 import jax
 import numpy as np
 import pytest
 
-from jaxswarm import opponents
 from jaxswarm.algos import discrete
-from jaxswarm.train import make_train, sides, team_view, unsides
+from jaxswarm.training import opponents
+from jaxswarm.training.train import make_train, sides, team_view, unsides
 from tests.helpers import tiny_config
 
 # QMIX (the trainer runs any algorithm alike; SMFMARL's run is the runner's tests'),

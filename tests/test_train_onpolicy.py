@@ -2,19 +2,17 @@
 trajectories of each collection phase (no replay buffer), its state checkpoints, and its
 policy plays a discrete one."""
 
-import json
-
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from jaxswarm.algos import discrete
-from jaxswarm.checkpoint import Checkpointer, load_policy
-from jaxswarm.config import config_to_dict
 from jaxswarm.env import GLOBAL_DIM, PursuitEvasion
-from jaxswarm.rollout import play_episode
-from jaxswarm.train import Item, learner_trajectories, make_train
+from jaxswarm.evaluation.rollout import play_episode
+from jaxswarm.runs.load import load_policy
+from jaxswarm.runs.rundir import RunDir
+from jaxswarm.training.train import Item, learner_trajectories, make_train
 from tests.helpers import tiny_config
 
 CONFIG = tiny_config(
@@ -56,8 +54,8 @@ def test_an_on_policy_run_checkpoints_and_its_policy_plays_a_discrete_one(run, t
     """The state restores exactly; `load_policy` reads the continuous MAPPO policy back, and
     it plays a discrete (QMIX, grid) policy through the same rollout."""
     trainer, states, _ = run
-    (tmp_path / "config.json").write_text(json.dumps(config_to_dict(CONFIG)))
-    ckpt = Checkpointer(str(tmp_path))
+    RunDir(str(tmp_path)).write_config(CONFIG)
+    ckpt = RunDir(str(tmp_path)).checkpointer()
     policy = jax.tree.map(lambda x: x[None], trainer.policy(states[2]))  # one seed
     ckpt.save(2, states[2], policy)
     ckpt.wait()

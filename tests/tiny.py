@@ -1,7 +1,7 @@
 """The tiny training config the trainer, runner and CLI tests share."""
 
 from jaxswarm.algos import MFACConfig, SMFMARLConfig
-from jaxswarm.config import (
+from jaxswarm.training.config import (
     CollectConfig,
     EnvConfig,
     ReplayConfig,

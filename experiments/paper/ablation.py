@@ -4,7 +4,7 @@ over seeds, 95% Wilson intervals):
 
 - smfmarl: the default (agent-view critic, K = 2, member_weight 0);
 - members: the members' term of the Shapley marginal in the actor (member_weight 1);
-- team-view: the team-view critic of SPEC §2.3;
+- team-view: the team-view critic of docs/model.md §2.3;
 - k0, k1, k5: K = 0 (mean field alone: each agent's one coalition is the whole team), 1, 5;
 - per: prioritised replay;
 - mfac: mean-field actor-critic (Yang et al. 2018), a critic on the mean action alone;

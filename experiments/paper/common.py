@@ -22,7 +22,6 @@ from __future__ import annotations
 import csv
 import dataclasses
 import io
-import json
 import os
 import time
 from typing import Literal
@@ -30,8 +29,8 @@ from typing import Literal
 import tyro
 
 import jaxswarm
-from jaxswarm import runner
-from jaxswarm.config import TrainConfig, override
+from jaxswarm.runs.rundir import RunDir, write_text
+from jaxswarm.training.config import TrainConfig, override
 
 QUICK = {
     "total_env_steps": 60_000,
@@ -136,11 +135,7 @@ def _train_one(config: TrainConfig) -> float:
 
 
 def _chunks_done(run_dir: str) -> int:
-    try:
-        with open(os.path.join(run_dir, "metrics.jsonl")) as f:
-            return max((json.loads(line)["chunk"] for line in f), default=0)
-    except FileNotFoundError:
-        return 0
+    return RunDir(run_dir).chunks_done()
 
 
 def train(args: Args, variants: dict[str, tuple[str, dict]]) -> dict[str, str]:
@@ -154,10 +149,10 @@ def train(args: Args, variants: dict[str, tuple[str, dict]]) -> dict[str, str]:
     for name, (algo, changes) in variants.items():
         config = run_config(args, name, algo, changes)
         dirs[name] = config.out
-        if os.path.exists(os.path.join(config.out, "final.json")):
+        if RunDir(config.out).finished():
             print(f"{name}: reusing {config.out}", flush=True)
             continue
-        resume = os.path.exists(os.path.join(config.out, "config.json"))
+        resume = RunDir(config.out).is_run()
         todo[name] = dataclasses.replace(config, resume=resume)
         print(f"{name}: {'resuming' if resume else 'training'} in {config.out}", flush=True)
     if not todo:
@@ -200,8 +195,8 @@ def pooled_tournament(args: Args, dirs: dict[str, str], out: str) -> list[dict]:
     seeds: one row per ordered pair of entrants (runs by name, and the references), with the
     Wilson interval of the pooled win rate. Writes `out/pooled.csv`, `.md` and `.png` and
     prints the first run's results against each other entrant."""
-    from jaxswarm import tournament
-    from jaxswarm.evaluate import wilson_interval
+    from jaxswarm.analysis import tournament
+    from jaxswarm.evaluation.evaluate import wilson_interval
 
     cfg = tournament.TournamentConfig(
         runs=tuple(dirs.values()), episodes=args.episodes, references=REFERENCES,
@@ -234,7 +229,7 @@ def pooled_tournament(args: Args, dirs: dict[str, str], out: str) -> list[dict]:
             })  # fmt: skip
     write_csv(os.path.join(out, "pooled.csv"), out_rows)
     summary = tournament.markdown(out_rows, names)
-    runner.write_text(os.path.join(out, "pooled.md"), summary)
+    write_text(os.path.join(out, "pooled.md"), summary)
     tournament.plot(out_rows, names, os.path.join(out, "pooled.png"))
     print("pooled over seeds:\n" + summary)
     for r in out_rows:
@@ -254,12 +249,11 @@ def write_csv(path: str, rows: list[dict]) -> None:
     writer.writeheader()
     writer.writerows(rows)
     os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
-    runner.write_text(path, table.getvalue())
+    write_text(path, table.getvalue())
 
 
 def metrics(run_dir: str) -> list[dict]:
-    with open(os.path.join(run_dir, "metrics.jsonl")) as f:
-        return [json.loads(line) for line in f]
+    return RunDir(run_dir).read_metrics()
 
 
 def done(paths: list[str]) -> None:
@@ -271,8 +265,8 @@ def engagement(args: Args, red_run: str, blue_run: str):
     policy of `red_run` (red) against `blue_run`'s (blue), both greedy, formation start."""
     import jax
 
-    from jaxswarm.rollout import play_episode
-    from jaxswarm.tournament import load_game
+    from jaxswarm.analysis.tournament import load_game
+    from jaxswarm.evaluation.rollout import play_episode
 
     env, params, _ = load_game((red_run, blue_run))
     red, blue = (jaxswarm.load_policy(run) for run in (red_run, blue_run))

@@ -1,5 +1,5 @@
 """The credit view: each SMFMARL UAV's Shapley credit over one episode (a heatmap UAV x step,
-catches and losses marked) from the trained run's critic (`jaxswarm.credit`), against
+catches and losses marked) from the trained run's critic (`jaxswarm.analysis.credit`), against
 `pursuit` and against the trained QMIX.
 
     python experiments/paper/credit_view.py --profile quick   # reuses fig2's runs
@@ -14,7 +14,7 @@ import os
 
 from common import ALGORITHMS, done, parse, train, write_csv
 
-from jaxswarm import credit
+from jaxswarm.analysis import credit
 
 
 def main() -> None:

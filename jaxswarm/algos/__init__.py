@@ -1,6 +1,6 @@
 """Algorithms on the shared trainer: each is an `Algorithm` built by its config's `build`.
 
-The registry of names is `jaxswarm.config.ALGORITHMS` (the algorithm sections of
+The registry of names is `jaxswarm.training.config.ALGORITHMS` (the algorithm sections of
 `TrainConfig`).
 """
 

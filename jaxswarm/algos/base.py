@@ -16,6 +16,11 @@ from typing import Any, NamedTuple
 import chex
 import jax
 
+# What every algorithm's `update` reports (its metrics may hold more): the loss of its critic
+# or value function, and the means of that critic's values and of their targets.
+CRITIC_LOSS, Q_MEAN, TARGET_MEAN = "critic_loss", "q_mean", "target_mean"
+METRICS = (CRITIC_LOSS, Q_MEAN, TARGET_MEAN)
+
 
 def check_config(config: Any, section: str, checks: list[tuple[bool, str]]) -> None:
     """Raises ValueError "<section>.<field> <rule>, got <value>" for the first failed
@@ -40,6 +45,12 @@ class AlgorithmConfig:
         """The algorithm for camps of `team_size` agents with observations f32[obs_dim] and
         flattened team-centric global states f32[state_dim]."""
         raise NotImplementedError
+
+    def run_checks(self, env_steps_per_phase: int) -> list[tuple[bool, str]]:
+        """The (ok, "<field> <rule>") checks of these fields against a run's collection phase
+        of `env_steps_per_phase` env steps (`TrainConfig` runs them); none by default."""
+        del env_steps_per_phase
+        return []
 
 
 class TeamBatch(NamedTuple):
@@ -94,7 +105,7 @@ class Algorithm(NamedTuple):
         policy, a replay batch [B] and the new priorities f32[B] of its items; on policy, the
         learner's trajectories [T, E] and priorities None
     policy(policy_params, obs f32[N, obs_dim], key) -> actions f32[N, 2]: the greedy policy,
-        in the same form as the reference policies of `jaxswarm.policies`
+        in the same form as the reference policies of `jaxswarm.evaluation.policies`
     policy_params(algo_state) -> policy_params (what an opponent copy or a checkpoint keeps)
     random_act(key, shape) -> actions f32[*shape, 2]: the uniform random policy of the
         algorithm's action space (the warm-up's; continuous by default, the grid for discrete
@@ -105,7 +116,7 @@ class Algorithm(NamedTuple):
     coalition_value: algorithms with a coalition critic (SMFMARL) only, None otherwise;
         coalition_value(algo_state, obs f32[N, obs_dim], state f32[S], actions f32[N, 2]) ->
         v(member_mask bool[N]) -> f32[]: the learnt value of a coalition of the camp at one
-        step, from which `jaxswarm.credit` estimates each agent's Shapley credit
+        step, from which `jaxswarm.analysis.credit` estimates each agent's Shapley credit
     """
 
     init: Callable[[chex.PRNGKey], Any]

@@ -1,5 +1,5 @@
 """COMA (Foerster et al. 2018): counterfactual multi-agent policy gradients on the discrete
-action grid, on policy (SPEC §2.5).
+action grid, on policy (docs/model.md §2.5).
 
 Each agent samples its grid action from a categorical policy π_θ(·|o_i), the softmax of its
 logits with an ε floor mixed in (one network shared by every agent of both camps); the greedy
@@ -22,6 +22,10 @@ advantage
 
 which marginalises agent i's own action alone, plus `entropy_coef` times the policy's
 entropy. Each minibatch takes one critic step, then one actor step with the updated critic.
+
+The losses are module-level functions of the critic `q_values(params, state f32[..., S], obs
+f32[..., N, obs_dim], index i32[..., N], alive bool[..., N]) -> Q(s, a_−i, ·)_i f32[..., N, 9]`
+and the sampling policy `pi(params, obs) -> distrax.Categorical`.
 """
 
 from __future__ import annotations
@@ -36,9 +40,8 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from jaxswarm import networks
-from jaxswarm.algos import common, discrete, onpolicy
-from jaxswarm.algos.base import Algorithm, TeamBatch, check_config
+from jaxswarm.algos import common, discrete, networks, onpolicy
+from jaxswarm.algos.base import CRITIC_LOSS, Q_MEAN, TARGET_MEAN, Algorithm, TeamBatch, check_config
 from jaxswarm.algos.discrete import NUM_ACTIONS
 
 
@@ -105,11 +108,46 @@ def critic_inputs(
     return jnp.concatenate([states, obs, others, ids], axis=-1)
 
 
+def returns(q_values, pi, critic_target, actor, batch: TeamBatch, key, config) -> chex.Array:
+    """TD(λ) returns G f32[T, E, N] of the target critic along the trajectories [T, E],
+    bootstrapped from V̄_i(s′) = Σ_a π(a|o′_i) Q̄(s′, a′_−i, a)_i with a′ ~ π at s′ (`key`);
+    the team reward, or each agent's own (`config.reward`, `onpolicy.rewards`)."""
+    index = discrete.to_index(batch.actions)
+    q = q_values(critic_target, batch.state, batch.obs, index, batch.alive)
+    next_pi = pi(actor, batch.next_obs)
+    next_index = next_pi.sample(seed=key)
+    q_next = q_values(critic_target, batch.next_state, batch.next_obs, next_index, batch.next_alive)
+    v_next = jnp.sum(next_pi.probs * q_next, axis=-1)
+    reward, terminated, done = onpolicy.rewards(config.reward, batch)
+    _, g = onpolicy.gae(
+        reward, discrete.taken(q, index), v_next, terminated, done, config.gamma, config.gae_lambda
+    )
+    return g
+
+
+def critic_loss(q_values, critic, batch: TeamBatch, g: chex.Array):
+    """(the mean over alive agents of (Q(s, a)_i − G_i)², Q(s, a)_i) for a minibatch of
+    transitions [M] and their returns g f32[M, N]."""
+    index = discrete.to_index(batch.actions)
+    pred = discrete.taken(q_values(critic, batch.state, batch.obs, index, batch.alive), index)
+    return common.masked_mean((pred - g) ** 2, batch.alive), pred
+
+
+def actor_loss(pi, actor, batch: TeamBatch, q: chex.Array, entropy_coef: float):
+    """(−mean over alive agents of A_i log π(a_i|o_i) + c_H H(π(·|o_i)), A f32[M, N]) with
+    the counterfactual advantage A of the critic's values q f32[M, N, 9] (held fixed)."""
+    index = discrete.to_index(batch.actions)
+    dist = pi(actor, batch.obs)
+    advantage = counterfactual_advantage(q, jax.lax.stop_gradient(dist.probs), index)
+    objective = advantage * dist.log_prob(index) + entropy_coef * dist.entropy()
+    return -common.masked_mean(objective, batch.alive), advantage
+
+
 def make_coma(config: COMAConfig, obs_dim: int, state_dim: int, team_size: int) -> Algorithm:
     """COMA for camps of `team_size` agents with observations f32[obs_dim] and flattened
     team-centric global states f32[state_dim]."""
     n = team_size
-    obs_width = networks.body_frame_dim(obs_dim) if config.egocentric else obs_dim
+    features, obs_width = networks.obs_features(obs_dim, config.egocentric)
     critic_width = state_dim + obs_width + n * NUM_ACTIONS + n
 
     def make(key: chex.PRNGKey):
@@ -123,7 +161,6 @@ def make_coma(config: COMAConfig, obs_dim: int, state_dim: int, team_size: int) 
     (actor_def, _), (critic_def, _) = make(jax.random.key(0))
     actor_tx = common.adam(config.actor_lr, config.grad_clip)
     critic_tx = common.adam(config.critic_lr, config.grad_clip)
-    features = networks.body_frame if config.egocentric else (lambda o: o)
 
     def pi(actor, obs) -> distrax.Categorical:
         """The sampling policy: the softmax of the logits with the ε floor mixed in."""
@@ -148,63 +185,30 @@ def make_coma(config: COMAConfig, obs_dim: int, state_dim: int, team_size: int) 
         del progress
         return discrete.to_action(pi(actor, obs).sample(seed=key))
 
-    def returns(state: COMAState, batch: TeamBatch, key: chex.PRNGKey) -> chex.Array:
-        """TD(λ) returns f32[T, E, N] of the target critic along the trajectories."""
-        index = discrete.to_index(batch.actions)
-        q = q_values(state.critic_target, batch.state, batch.obs, index, batch.alive)
-        next_pi = pi(state.actor, batch.next_obs)
-        next_index = next_pi.sample(seed=key)
-        q_next = q_values(
-            state.critic_target, batch.next_state, batch.next_obs, next_index, batch.next_alive
-        )
-        v_next = jnp.sum(next_pi.probs * q_next, axis=-1)
-        reward, terminated, done = onpolicy.rewards(config.reward, batch)
-        _, g = onpolicy.gae(
-            reward,
-            discrete.taken(q, index),
-            v_next,
-            terminated,
-            done,
-            config.gamma,
-            config.gae_lambda,
-        )
-        return g
-
     def step(state: COMAState, data):
         batch, g = data
         index = discrete.to_index(batch.actions)
-
-        def critic_loss(critic):
-            q = q_values(critic, batch.state, batch.obs, index, batch.alive)
-            pred = discrete.taken(q, index)
-            return onpolicy.masked_mean((pred - g) ** 2, batch.alive), pred
-
-        (loss_c, pred), grads = jax.value_and_grad(critic_loss, has_aux=True)(state.critic)
+        bound = lambda critic: critic_loss(q_values, critic, batch, g)
+        (loss_c, pred), grads = jax.value_and_grad(bound, has_aux=True)(state.critic)
         critic, critic_opt = common.apply(critic_tx, grads, state.critic_opt, state.critic)
         q = jax.lax.stop_gradient(q_values(critic, batch.state, batch.obs, index, batch.alive))
-
-        def actor_loss(actor):
-            dist = pi(actor, batch.obs)
-            advantage = counterfactual_advantage(q, jax.lax.stop_gradient(dist.probs), index)
-            objective = advantage * dist.log_prob(index) + config.entropy_coef * dist.entropy()
-            return -onpolicy.masked_mean(objective, batch.alive), advantage
-
-        (loss_a, advantage), grads = jax.value_and_grad(actor_loss, has_aux=True)(state.actor)
+        bound = lambda actor: actor_loss(pi, actor, batch, q, config.entropy_coef)
+        (loss_a, advantage), grads = jax.value_and_grad(bound, has_aux=True)(state.actor)
         actor, actor_opt = common.apply(actor_tx, grads, state.actor_opt, state.actor)
         target = optax.incremental_update(critic, state.critic_target, config.tau)
         metrics = {
-            "critic_loss": loss_c,
+            CRITIC_LOSS: loss_c,
             "actor_loss": loss_a,
-            "q_mean": onpolicy.masked_mean(pred, batch.alive),
-            "target_mean": onpolicy.masked_mean(g, batch.alive),
-            "advantage_rms": jnp.sqrt(onpolicy.masked_mean(advantage**2, batch.alive)),
+            Q_MEAN: common.masked_mean(pred, batch.alive),
+            TARGET_MEAN: common.masked_mean(g, batch.alive),
+            "advantage_rms": jnp.sqrt(common.masked_mean(advantage**2, batch.alive)),
         }
         return COMAState(actor, critic, target, actor_opt, critic_opt), metrics
 
     def update(state: COMAState, batch: TeamBatch, key: chex.PRNGKey):
         key_next, key_epochs = jax.random.split(key)
-        g = jax.lax.stop_gradient(returns(state, batch, key_next))
-        data = onpolicy.flatten((batch, g))
+        g = returns(q_values, pi, state.critic_target, state.actor, batch, key_next, config)
+        data = onpolicy.flatten((batch, jax.lax.stop_gradient(g)))
         state, metrics = onpolicy.minibatch_epochs(
             key_epochs, data, config.num_epochs, config.num_minibatches, step, state
         )

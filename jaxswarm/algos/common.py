@@ -14,8 +14,8 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from jaxswarm import networks
-from jaxswarm.algos.base import AlgorithmConfig
+from jaxswarm.algos import networks
+from jaxswarm.algos.base import CRITIC_LOSS, Q_MEAN, TARGET_MEAN, Algorithm, AlgorithmConfig
 
 ACTION_DIM = 2
 
@@ -23,8 +23,9 @@ ACTION_DIM = 2
 @dataclasses.dataclass(frozen=True)
 class ActorCriticConfig(AlgorithmConfig):
     """Hyper-parameters every deterministic actor-critic here shares. The defaults are the
-    settings that learn the 15v15 game (docs/design.md, "Defaults"); `jaxswarm.presets.paper`
-    has SPEC §2.4's (γ 0.99, 256-256 networks, one critic, raw observations).
+    settings that learn the 15v15 game (docs/design.md, "Defaults"); the paper preset
+    (`jaxswarm.training.presets.paper`) has docs/model.md §2.4's (γ 0.99, 256-256 networks, one
+    critic, raw observations).
 
     Attributes:
         gamma: discount.
@@ -125,6 +126,45 @@ def deterministic_actor(config: ActorCriticConfig, obs_dim: int) -> Deterministi
     return DeterministicActor(graphdef, lambda key: networks.split(make(key))[1], policy, act)
 
 
+class Parts(NamedTuple):
+    """What every deterministic actor-critic here builds the same way: its actor, a function
+    from a critic's params to the critic module (`networks.merge`), the (actor, critic)
+    optimisers and init(key) -> ActorCriticState with `num_critics` critics."""
+
+    actor: DeterministicActor
+    merge: Callable[[Any], Any]
+    txs: tuple[optax.GradientTransformation, optax.GradientTransformation]
+    init: Callable[[chex.PRNGKey], ActorCriticState]
+
+
+def parts(config: ActorCriticConfig, obs_dim: int, make_critic: Callable) -> Parts:
+    """The `Parts` of an actor-critic whose critic is `make_critic(key) -> nnx.Module`."""
+    actor = deterministic_actor(config, obs_dim)
+    critic_def, _ = networks.split(make_critic(jax.random.key(0)))
+    txs = optimisers(config)
+
+    def init(key: chex.PRNGKey) -> ActorCriticState:
+        key_actor, key_critic = jax.random.split(key)
+        keys = jax.random.split(key_critic, config.num_critics)
+        critics = [networks.split(make_critic(k))[1] for k in keys]
+        return init_state(actor.init(key_actor), critics, *txs)
+
+    return Parts(actor, lambda params: networks.merge(critic_def, params), txs, init)
+
+
+def algorithm(parts: Parts, update: Callable, coalition_value=None) -> Algorithm:
+    """The `Algorithm` of an actor-critic: its actor acts and plays, `update` learns."""
+    actor = parts.actor
+    return Algorithm(
+        parts.init,
+        actor.act,
+        update,
+        actor.policy,
+        lambda state: state.actor,
+        coalition_value=coalition_value,
+    )
+
+
 def adam(lr: float, grad_clip: float) -> optax.GradientTransformation:
     """Adam after a global-norm clip of the gradient."""
     return optax.chain(optax.clip_by_global_norm(grad_clip), optax.adam(lr))
@@ -193,6 +233,66 @@ def advance(
         actor_opt=actor_opt,
         critic_opt=critic_opt,
     )
+
+
+class Step(NamedTuple):
+    """What an actor-critic update step computed: the critics' loss (summed over critics)
+    and its aux, the actor's loss and its objective."""
+
+    critic_loss: chex.Array
+    critic_aux: Any
+    actor_loss: chex.Array
+    objective: chex.Array
+
+
+def update(
+    parts: Parts,
+    config: ActorCriticConfig,
+    state: ActorCriticState,
+    obs: chex.Array,
+    critic_loss: Callable[[Any], tuple[chex.Array, Any]],
+    actor_objective: Callable[[Any, chex.Array, Any], chex.Array],
+) -> tuple[ActorCriticState, Step]:
+    """The update tail every deterministic actor-critic here shares.
+
+    One gradient step of the critics on `critic_loss(critics) -> (loss, aux)` (the critics'
+    params stacked on a leading axis), then one DDPG step of the actor on the camp's
+    observations `obs` f32[B, N, obs_dim], ascending `actor_objective(first critic, actions
+    f32[B, N, d], aux) -> f32[]` against the first critic before this step (DDPG's order),
+    then the Polyak step of every target (`advance`)."""
+    actor, (actor_tx, critic_tx) = parts.actor, parts.txs
+    (loss_c, aux), grads = jax.value_and_grad(critic_loss, has_aux=True)(state.critic)
+    critic, critic_opt = apply(critic_tx, grads, state.critic_opt, state.critic)
+    first = jax.tree.map(lambda x: x[0], state.critic)
+    objective_of = lambda actions: actor_objective(first, actions, aux)
+    actor_params, actor_opt, loss_a, objective = actor_step(
+        actor, actor_tx, config, state, obs, objective_of
+    )
+    new_state = advance(state, actor_params, critic, actor_opt, critic_opt, config.tau)
+    return new_state, Step(loss_c, aux, loss_a, objective)
+
+
+def metrics(config: ActorCriticConfig, step: Step, target_mean: chex.Array) -> dict:
+    """An actor-critic update's metrics: the critic loss per critic, the actor's loss and
+    objective (its critic's mean value) and the targets' mean."""
+    return {
+        CRITIC_LOSS: step.critic_loss / config.num_critics,
+        "actor_loss": step.actor_loss,
+        Q_MEAN: step.objective,
+        TARGET_MEAN: target_mean,
+    }
+
+
+def masked_mean(x: chex.Array, mask: chex.Array) -> chex.Array:
+    """Mean of x over the entries where mask (x's shape, bool or 0/1) holds; 0 where none does."""
+    mask = mask.astype(x.dtype)
+    return jnp.sum(x * mask) / jnp.maximum(jnp.sum(mask), 1.0)
+
+
+def per_transition(td: chex.Array, alive: chex.Array) -> chex.Array:
+    """f32[B]: a team transition's priority from its agents' TD errors f32[B, N], the mean of
+    |td| over its alive agents."""
+    return jnp.sum(jnp.abs(td) * alive, -1) / jnp.maximum(jnp.sum(alive, -1), 1.0)
 
 
 def team_mean(actions: chex.Array, alive: chex.Array) -> tuple[chex.Array, chex.Array]:

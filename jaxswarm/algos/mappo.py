@@ -1,4 +1,4 @@
-"""MAPPO (Yu et al. 2022): PPO with a centralised value function, on policy (SPEC §2.5).
+"""MAPPO (Yu et al. 2022): PPO with a centralised value function, on policy (docs/model.md §2.5).
 
 Each agent samples its continuous action from a squashed Gaussian policy
 π_θ(·|o_i) = tanh(N(μ_θ(o_i), diag σ²)), σ a learnt state-independent vector (one network
@@ -26,6 +26,10 @@ Two bounds keep the ratio finite. log σ is clipped to `LOG_STD_RANGE`, and log 
 run of the defaults diverged after 1.6M env steps of 15v15: σ shrank and the policy's means
 saturated the tanh, where the env's actions, rounded to ±1 in float32, are read at the edge of
 (−1, 1), far from the sample they came from; ρ overflowed.
+
+The losses are module-level functions of the policy `pi(params, obs f32[..., obs_dim]) ->
+(distribution, pre-tanh mean)` and the value `value(params, state f32[..., S], obs f32[..., N,
+obs_dim]) -> f32[..., N]`.
 """
 
 from __future__ import annotations
@@ -38,9 +42,8 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from jaxswarm import networks
-from jaxswarm.algos import common, onpolicy
-from jaxswarm.algos.base import Algorithm, TeamBatch, check_config
+from jaxswarm.algos import common, networks, onpolicy
+from jaxswarm.algos.base import CRITIC_LOSS, Q_MEAN, TARGET_MEAN, Algorithm, TeamBatch, check_config
 from jaxswarm.algos.common import ACTION_DIM
 
 LOG_STD_RANGE = (-5.0, 1.0)  # bounds of the policy's log σ
@@ -97,11 +100,58 @@ def clipped_objective(
     return jnp.minimum(ratio * advantage, jnp.clip(ratio, 1.0 - eps, 1.0 + eps) * advantage)
 
 
+def phase_data(pi, value, params, batch: TeamBatch, config) -> dict[str, chex.Array]:
+    """What the epochs learn from, per transition of the trajectories [T, E] (flattened to
+    [T·E]): observations, states, actions and alive flags, π_old's log-probabilities, the GAE
+    advantages (normalised over the phase's alive agents) and the λ-returns."""
+    v = value(params["value"], batch.state, batch.obs)
+    v_next = value(params["value"], batch.next_state, batch.next_obs)
+    reward, terminated, done = onpolicy.rewards(config.reward, batch)
+    advantage, returns = onpolicy.gae(
+        reward, v, v_next, terminated, done, config.gamma, config.gae_lambda
+    )
+    mean = common.masked_mean(advantage, batch.alive)
+    std = jnp.sqrt(common.masked_mean((advantage - mean) ** 2, batch.alive))
+    old = onpolicy.tanh_gaussian_log_prob(pi(params, batch.obs)[0], batch.actions)
+    data = {
+        "obs": batch.obs,
+        "state": batch.state,
+        "actions": batch.actions,
+        "alive": batch.alive,
+        "old_log_prob": old,
+        "advantage": (advantage - mean) / (std + 1e-8),
+        "returns": returns,
+    }
+    return onpolicy.flatten(jax.lax.stop_gradient(data))
+
+
+def loss(pi, value, params, batch: dict[str, chex.Array], config):
+    """(total, (policy loss, value loss, entropy, clip fraction, V)) of a minibatch of
+    `phase_data`: −min(ρ A, clip(ρ) A) + c_v (V − R)² − c_H H + c_μ mean(μ²), each term's
+    mean over alive agents."""
+    dist, mean = pi(params, batch["obs"])
+    log_prob = onpolicy.tanh_gaussian_log_prob(dist, batch["actions"])
+    surrogate = clipped_objective(
+        log_prob, batch["old_log_prob"], batch["advantage"], config.clip_eps
+    )
+    v = value(params["value"], batch["state"], batch["obs"])
+    entropy = dist.distribution.entropy()
+    alive = batch["alive"]
+    terms = (
+        -common.masked_mean(surrogate, alive),
+        common.masked_mean((v - batch["returns"]) ** 2, alive),
+        common.masked_mean(entropy, alive),
+    )
+    total = terms[0] + config.value_coef * terms[1] - config.entropy_coef * terms[2]
+    total = total + config.action_l2 * jnp.mean(mean**2)
+    clipped = jnp.abs(jnp.exp(log_prob - batch["old_log_prob"]) - 1.0) > config.clip_eps
+    return total, terms + (common.masked_mean(clipped, alive), v)
+
+
 def make_mappo(config: MAPPOConfig, obs_dim: int, state_dim: int, team_size: int) -> Algorithm:
     """MAPPO for camps of `team_size` agents with observations f32[obs_dim] and flattened
     team-centric global states f32[state_dim]."""
-    obs_width = networks.body_frame_dim(obs_dim) if config.egocentric else obs_dim
-    features = networks.body_frame if config.egocentric else (lambda o: o)
+    features, obs_width = networks.obs_features(obs_dim, config.egocentric)
 
     def make(key: chex.PRNGKey):
         rngs = networks.Rngs(key)
@@ -114,11 +164,13 @@ def make_mappo(config: MAPPOConfig, obs_dim: int, state_dim: int, team_size: int
     (actor_def, _), (value_def, _) = make(jax.random.key(0))
     tx = common.adam(config.lr, config.grad_clip)
 
-    def pi(policy_params, obs):
-        return squashed(policy_params, networks.merge(actor_def, policy_params["actor"])(obs))
-
     def squashed(policy_params, mean):
         return onpolicy.tanh_gaussian(mean, jnp.clip(policy_params["log_std"], *LOG_STD_RANGE))
+
+    def pi(policy_params, obs):
+        """(the squashed Gaussian policy, its pre-tanh mean)."""
+        mean = networks.merge(actor_def, policy_params["actor"])(obs)
+        return squashed(policy_params, mean), mean
 
     def value(params, state, obs):
         """V(s, o_i) f32[..., N]."""
@@ -141,62 +193,25 @@ def make_mappo(config: MAPPOConfig, obs_dim: int, state_dim: int, team_size: int
 
     def act(policy_params, obs: chex.Array, key: chex.PRNGKey, progress: chex.Array):
         del progress
-        return pi(policy_params, obs).sample(seed=key)
+        return pi(policy_params, obs)[0].sample(seed=key)
 
     def step(state: MAPPOState, batch):
-        def loss(params):
-            mean = networks.merge(actor_def, params["actor"])(batch["obs"])
-            dist = squashed(params, mean)
-            log_prob = onpolicy.tanh_gaussian_log_prob(dist, batch["actions"])
-            surrogate = clipped_objective(
-                log_prob, batch["old_log_prob"], batch["advantage"], config.clip_eps
-            )
-            v = value(params["value"], batch["state"], batch["obs"])
-            entropy = dist.distribution.entropy()
-            alive = batch["alive"]
-            terms = (
-                -onpolicy.masked_mean(surrogate, alive),
-                onpolicy.masked_mean((v - batch["returns"]) ** 2, alive),
-                onpolicy.masked_mean(entropy, alive),
-            )
-            total = terms[0] + config.value_coef * terms[1] - config.entropy_coef * terms[2]
-            total = total + config.action_l2 * jnp.mean(mean**2)
-            clipped = jnp.abs(jnp.exp(log_prob - batch["old_log_prob"]) - 1.0) > config.clip_eps
-            return total, terms + (onpolicy.masked_mean(clipped, alive), v)
-
-        (_, aux), grads = jax.value_and_grad(loss, has_aux=True)(state.params)
+        bound = lambda params: loss(pi, value, params, batch, config)
+        (_, aux), grads = jax.value_and_grad(bound, has_aux=True)(state.params)
         params, opt = common.apply(tx, grads, state.opt, state.params)
         loss_a, loss_v, entropy, clip_fraction, v = aux
         metrics = {
             "actor_loss": loss_a,
-            "critic_loss": loss_v,
+            CRITIC_LOSS: loss_v,
             "entropy": entropy,
             "clip_fraction": clip_fraction,
-            "q_mean": onpolicy.masked_mean(v, batch["alive"]),
-            "target_mean": onpolicy.masked_mean(batch["returns"], batch["alive"]),
+            Q_MEAN: common.masked_mean(v, batch["alive"]),
+            TARGET_MEAN: common.masked_mean(batch["returns"], batch["alive"]),
         }
         return MAPPOState(params, opt), metrics
 
     def update(state: MAPPOState, batch: TeamBatch, key: chex.PRNGKey):
-        v = value(state.params["value"], batch.state, batch.obs)
-        v_next = value(state.params["value"], batch.next_state, batch.next_obs)
-        reward, terminated, done = onpolicy.rewards(config.reward, batch)
-        advantage, returns = onpolicy.gae(
-            reward, v, v_next, terminated, done, config.gamma, config.gae_lambda
-        )
-        mean = onpolicy.masked_mean(advantage, batch.alive)
-        std = jnp.sqrt(onpolicy.masked_mean((advantage - mean) ** 2, batch.alive))
-        old = onpolicy.tanh_gaussian_log_prob(pi(state.params, batch.obs), batch.actions)
-        data = {
-            "obs": batch.obs,
-            "state": batch.state,
-            "actions": batch.actions,
-            "alive": batch.alive,
-            "old_log_prob": old,
-            "advantage": (advantage - mean) / (std + 1e-8),
-            "returns": returns,
-        }
-        data = onpolicy.flatten(jax.lax.stop_gradient(data))
+        data = phase_data(pi, value, state.params, batch, config)
         state, metrics = onpolicy.minibatch_epochs(
             key, data, config.num_epochs, config.num_minibatches, step, state
         )

@@ -1,4 +1,5 @@
-"""MFAC: mean-field actor-critic (Yang et al. 2018), the continuous-action form (SPEC §2.5).
+"""MFAC: mean-field actor-critic (Yang et al. 2018), the continuous-action form (docs/model.md
+§2.5).
 
 Each agent i has its own value Q_φ(o_i, a_i, ā_{-i}), ā_{-i} the mean action of its alive
 teammates, learnt from its own reward (one network shared by every agent of both camps):
@@ -12,20 +13,25 @@ teammates' buffer actions in ā_{-i}, plus a small L2 on the pre-tanh outputs.
 Unlike SMFMARL it assigns credit by giving each agent only its own reward: no team critic, no
 coalitions. It is the "mean field" half of the method, and the baseline that shows whether a
 learning problem lies in the trainer or in the team credit signal.
+
+The losses are module-level functions of a value function `q(params, obs f32[..., N, obs_dim],
+actions f32[..., N, 2], mean_others f32[..., N, 2]) -> f32[..., N]`.
 """
 
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 
 import chex
 import jax
 import jax.numpy as jnp
 
-from jaxswarm import networks
-from jaxswarm.algos import common
+from jaxswarm.algos import common, networks
 from jaxswarm.algos.base import Algorithm, TeamBatch, check_config
 from jaxswarm.algos.common import ACTION_DIM
+
+QFn = Callable[[chex.ArrayTree, chex.Array, chex.Array, chex.Array], chex.Array]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -48,76 +54,69 @@ def others_mean(actions: chex.Array, alive: chex.Array) -> chex.Array:
     return total / jnp.maximum(count, 1.0)[..., None]
 
 
+def targets(
+    q: QFn, critics_target, next_actions: chex.Array, batch: TeamBatch, gamma: float
+) -> chex.Array:
+    """y f32[B, N]: y_i = r_i + γ (1 − terminated) alive′_i min_c Q̄_c(o′_i, a′_i, ā′_{-i}).
+
+    critics_target: the target critics' params, stacked [C]; next_actions f32[B, N, 2]: the
+    target actor's actions at o′ (smoothed)."""
+    mean_next = others_mean(next_actions, batch.next_alive)
+    q_next = jax.vmap(q, in_axes=(0, None, None, None))(
+        critics_target, batch.next_obs, next_actions, mean_next
+    )
+    keep = (1.0 - batch.terminated)[:, None] * batch.next_alive
+    return jax.lax.stop_gradient(batch.agent_reward + gamma * keep * jnp.min(q_next, axis=0))
+
+
+def critic_loss(q: QFn, critics, batch: TeamBatch, y: chex.Array) -> tuple[chex.Array, chex.Array]:
+    """(loss, Q f32[B, N] of the first critic): Σ_c Σ_{b,i} w_b alive_i (Q_c(o_i, a_i, ā_{-i})
+    − y_i)² / N_alive, the buffer's actions, w the importance weights f32[B]."""
+    alive = batch.alive.astype(jnp.float32)
+    weights = batch.weights[:, None] * alive
+    mean_now = others_mean(batch.actions, batch.alive)
+    pred = jax.vmap(q, in_axes=(0, None, None, None))(critics, batch.obs, batch.actions, mean_now)
+    loss = jnp.sum(weights * (pred - y) ** 2) / jnp.maximum(jnp.sum(alive), 1.0)
+    return loss, pred[0]
+
+
+def actor_objective(q: QFn, critic, batch: TeamBatch, actions: chex.Array) -> chex.Array:
+    """f32[]: the mean over alive agents of Q(o_i, a_i, ā_{-i}) with each agent's action from
+    `actions` f32[B, N, 2] (the actor's) and ā_{-i} of the buffer's."""
+    mean_now = others_mean(batch.actions, batch.alive)
+    return common.masked_mean(q(critic, batch.obs, actions, mean_now), batch.alive)
+
+
 def make_mfac(config: MFACConfig, obs_dim: int, state_dim: int, team_size: int) -> Algorithm:
     """MFAC for camps of `team_size` agents with observations f32[obs_dim] (the global state
     is not used: every value is an agent's own)."""
     del state_dim, team_size
-    nc = config.num_critics
-
-    actor = common.deterministic_actor(config, obs_dim)
-    features = networks.body_frame if config.egocentric else (lambda obs: obs)
-    width = networks.body_frame_dim(obs_dim) if config.egocentric else obs_dim
+    features, width = networks.obs_features(obs_dim, config.egocentric)
 
     def make_critic(key: chex.PRNGKey) -> networks.MLP:
         sizes = [width + 2 * ACTION_DIM, *config.critic_hidden, 1]
         return networks.MLP(sizes, rngs=networks.Rngs(key))
 
-    critic_def, _ = networks.split(make_critic(jax.random.key(0)))
-    actor_tx, critic_tx = common.optimisers(config)
+    parts = common.parts(config, obs_dim, make_critic)
 
     def q(params, obs, actions, mean_others):
         x = jnp.concatenate([features(obs), actions, mean_others], axis=-1)
-        return networks.merge(critic_def, params)(x)[..., 0]
-
-    def init(key: chex.PRNGKey) -> common.ActorCriticState:
-        key_actor, key_critic = jax.random.split(key)
-        critics = [networks.split(make_critic(k))[1] for k in jax.random.split(key_critic, nc)]
-        return common.init_state(actor.init(key_actor), critics, actor_tx, critic_tx)
+        return parts.merge(params)(x)[..., 0]
 
     def update(state: common.ActorCriticState, batch: TeamBatch, key: chex.PRNGKey):
-        alive = batch.alive.astype(jnp.float32)  # [B, N]
-        weights = batch.weights[:, None] * alive
-
-        a_next = actor.policy(state.actor_target, batch.next_obs, None)
+        a_next = parts.actor.policy(state.actor_target, batch.next_obs, None)
         a_next = common.smooth_targets(a_next, key, config.target_noise)
-        mean_next = others_mean(a_next, batch.next_alive)
-        q_next = jax.vmap(q, in_axes=(0, None, None, None))(
-            state.critic_target, batch.next_obs, a_next, mean_next
+        y = targets(q, state.critic_target, a_next, batch, config.gamma)
+        state, step = common.update(
+            parts,
+            config,
+            state,
+            batch.obs,
+            lambda critics: critic_loss(q, critics, batch, y),
+            lambda critic, actions, _: actor_objective(q, critic, batch, actions),
         )
-        q_next = jnp.min(q_next, axis=0)
-        keep = (1.0 - batch.terminated)[:, None] * batch.next_alive
-        y = jax.lax.stop_gradient(batch.agent_reward + config.gamma * keep * q_next)
-        mean_now = others_mean(batch.actions, batch.alive)
+        metrics = common.metrics(config, step, common.masked_mean(y, batch.alive))
+        alive = batch.alive.astype(jnp.float32)
+        return state, metrics, common.per_transition(step.critic_aux - y, alive)
 
-        def critic_loss(params):
-            pred = jax.vmap(q, in_axes=(0, None, None, None))(
-                params, batch.obs, batch.actions, mean_now
-            )
-            loss = jnp.sum(weights * (pred - y) ** 2) / jnp.maximum(jnp.sum(alive), 1.0)
-            return loss, pred[0]
-
-        (loss_c, pred), grads = jax.value_and_grad(critic_loss, has_aux=True)(state.critic)
-        critic, critic_opt = common.apply(critic_tx, grads, state.critic_opt, state.critic)
-
-        first = jax.tree.map(lambda x: x[0], state.critic)
-
-        def objective_of(actions):
-            value = q(first, batch.obs, actions, mean_now)
-            return jnp.sum(alive * value) / jnp.maximum(jnp.sum(alive), 1.0)
-
-        actor_params, actor_opt, loss_a, objective = common.actor_step(
-            actor, actor_tx, config, state, batch.obs, objective_of
-        )
-
-        new_state = common.advance(state, actor_params, critic, actor_opt, critic_opt, config.tau)
-        metrics = {
-            "critic_loss": loss_c / nc,
-            "actor_loss": loss_a,
-            "q_mean": objective,
-            "target_mean": jnp.sum(alive * y) / jnp.maximum(jnp.sum(alive), 1.0),
-        }
-        td = jnp.abs(pred - y) * alive
-        priorities = jnp.sum(td, -1) / jnp.maximum(jnp.sum(alive, -1), 1.0)
-        return new_state, metrics, priorities
-
-    return Algorithm(init, actor.act, update, actor.policy, lambda state: state.actor)
+    return common.algorithm(parts, update)

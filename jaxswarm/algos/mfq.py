@@ -1,4 +1,4 @@
-"""MFQ: mean-field Q-learning (Yang et al. 2018) on the discrete action grid (SPEC §2.5).
+"""MFQ: mean-field Q-learning (Yang et al. 2018) on the discrete action grid (docs/model.md §2.5).
 
 Each agent's Q_φ(o_i, ·, ā_{-i}) over the nine grid actions takes ā_{-i} f32[9], the mean
 one-hot action of its alive teammates (one network shared by every agent of both camps), and is
@@ -11,6 +11,9 @@ teammates' next Boltzmann policies given the step's mean field. The policy is Bo
 `act` and greedy in `policy`; both get each agent's ā_{-i} from the teammates' Boltzmann
 policies at the uniform mean field (a policy sees observations only, so it averages every
 teammate, alive or not).
+
+The losses are module-level functions of the network `q_values(params, obs f32[..., N,
+obs_dim], mean_field f32[..., N, 9]) -> f32[..., N, 9]`.
 """
 
 from __future__ import annotations
@@ -21,9 +24,8 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from jaxswarm import networks
-from jaxswarm.algos import common, discrete
-from jaxswarm.algos.base import Algorithm, TeamBatch, check_config
+from jaxswarm.algos import common, discrete, networks
+from jaxswarm.algos.base import CRITIC_LOSS, Q_MEAN, TARGET_MEAN, Algorithm, TeamBatch, check_config
 from jaxswarm.algos.discrete import NUM_ACTIONS
 from jaxswarm.algos.mfac import others_mean
 
@@ -47,12 +49,46 @@ class MFQConfig(discrete.ValueConfig):
         return make_mfq(self, obs_dim, state_dim, team_size)
 
 
+def boltzmann(q: chex.Array, temperature: float) -> chex.Array:
+    """softmax(q / temperature) over the nine actions."""
+    return jax.nn.softmax(q / temperature, axis=-1)
+
+
+def buffer_mean_field(batch: TeamBatch) -> chex.Array:
+    """ā_{-i} f32[B, N, 9]: the mean one-hot buffer action of each agent's alive teammates."""
+    index = discrete.to_index(batch.actions)
+    return others_mean(jax.nn.one_hot(index, NUM_ACTIONS), batch.alive)
+
+
+def targets(q_values, target, batch: TeamBatch, gamma: float, temperature: float):
+    """y f32[B, N]: y_i = r_i + γ (1 − terminated) alive′_i Σ_a π̄(a|o′_i) Q̄(o′_i, a, ā′_{-i}),
+    π̄ Boltzmann of the target network and ā′_{-i} the mean of the alive teammates' next
+    Boltzmann policies given the step's mean field."""
+    teammates_next = boltzmann(
+        q_values(target, batch.next_obs, buffer_mean_field(batch)), temperature
+    )
+    mean_next = others_mean(teammates_next, batch.next_alive)
+    q_next = q_values(target, batch.next_obs, mean_next)
+    v_next = jnp.sum(boltzmann(q_next, temperature) * q_next, axis=-1)
+    keep = (1.0 - batch.terminated)[:, None] * batch.next_alive
+    return jax.lax.stop_gradient(batch.agent_reward + gamma * keep * v_next)
+
+
+def loss(q_values, params, batch: TeamBatch, y: chex.Array) -> tuple[chex.Array, chex.Array]:
+    """(Σ_{b,i} w_b alive_i (Q(o_i, a_i, ā_{-i}) − y_i)² / N_alive, Q f32[B, N]) on the
+    buffer's grid actions."""
+    alive = batch.alive.astype(jnp.float32)
+    index = discrete.to_index(batch.actions)
+    q = discrete.taken(q_values(params, batch.obs, buffer_mean_field(batch)), index)
+    weights = batch.weights[:, None] * alive
+    return jnp.sum(weights * (q - y) ** 2) / jnp.maximum(jnp.sum(alive), 1.0), q
+
+
 def make_mfq(config: MFQConfig, obs_dim: int, state_dim: int, team_size: int) -> Algorithm:
     """MFQ for camps of `team_size` agents with observations f32[obs_dim] (the global state
     is not used: every value is an agent's own)."""
     del state_dim, team_size
-    features = networks.body_frame if config.egocentric else (lambda obs: obs)
-    width = networks.body_frame_dim(obs_dim) if config.egocentric else obs_dim
+    features, width = networks.obs_features(obs_dim, config.egocentric)
 
     def make(key: chex.PRNGKey) -> networks.MLP:
         sizes = [width + NUM_ACTIONS, *config.hidden, NUM_ACTIONS]
@@ -60,7 +96,6 @@ def make_mfq(config: MFQConfig, obs_dim: int, state_dim: int, team_size: int) ->
 
     q_def, _ = networks.split(make(jax.random.key(0)))
     tx = common.adam(config.lr, config.grad_clip)
-    boltzmann = lambda q: jax.nn.softmax(q / config.temperature, axis=-1)
 
     def q_values(params, obs, mean_field):
         """Q_φ(o, ·, ā) f32[..., 9] for ā f32[..., 9]."""
@@ -72,8 +107,8 @@ def make_mfq(config: MFQConfig, obs_dim: int, state_dim: int, team_size: int) ->
         uniform mean field."""
         uniform = jnp.full(obs.shape[:-1] + (NUM_ACTIONS,), 1.0 / NUM_ACTIONS)
         everyone = jnp.ones(obs.shape[:-1], bool)
-        mean_field = others_mean(boltzmann(q_values(params, obs, uniform)), everyone)
-        return q_values(params, obs, mean_field)
+        teammates = boltzmann(q_values(params, obs, uniform), config.temperature)
+        return q_values(params, obs, others_mean(teammates, everyone))
 
     def init(key: chex.PRNGKey) -> discrete.ValueState:
         return discrete.init_state(networks.split(make(key))[1], tx)
@@ -89,31 +124,15 @@ def make_mfq(config: MFQConfig, obs_dim: int, state_dim: int, team_size: int) ->
 
     def update(state: discrete.ValueState, batch: TeamBatch, key: chex.PRNGKey):
         del key
-        alive = batch.alive.astype(jnp.float32)
-        index = discrete.to_index(batch.actions)
-        mean_now = others_mean(jax.nn.one_hot(index, NUM_ACTIONS), batch.alive)
-
-        teammates_next = boltzmann(q_values(state.target, batch.next_obs, mean_now))
-        mean_next = others_mean(teammates_next, batch.next_alive)
-        q_next = q_values(state.target, batch.next_obs, mean_next)
-        v_next = jnp.sum(boltzmann(q_next) * q_next, axis=-1)
-        keep = (1.0 - batch.terminated)[:, None] * batch.next_alive
-        y = jax.lax.stop_gradient(batch.agent_reward + config.gamma * keep * v_next)
-        count = jnp.maximum(jnp.sum(alive), 1.0)
-
-        def loss(params):
-            q = discrete.taken(q_values(params, batch.obs, mean_now), index)
-            weights = batch.weights[:, None] * alive
-            return jnp.sum(weights * (q - y) ** 2) / count, q
-
-        state, loss_q, q = discrete.value_step(tx, state, loss, config.tau)
+        y = targets(q_values, state.target, batch, config.gamma, config.temperature)
+        bound = lambda params: loss(q_values, params, batch, y)
+        state, loss_q, q = discrete.value_step(tx, state, bound, config.tau)
         metrics = {
-            "critic_loss": loss_q,
-            "q_mean": jnp.sum(alive * q) / count,
-            "target_mean": jnp.sum(alive * y) / count,
+            CRITIC_LOSS: loss_q,
+            Q_MEAN: common.masked_mean(q, batch.alive),
+            TARGET_MEAN: common.masked_mean(y, batch.alive),
         }
-        td = jnp.abs(q - y) * alive
-        priorities = jnp.sum(td, -1) / jnp.maximum(jnp.sum(alive, -1), 1.0)
-        return state, metrics, priorities
+        alive = batch.alive.astype(jnp.float32)
+        return state, metrics, common.per_transition(q - y, alive)
 
     return Algorithm(init, act, update, policy, lambda state: state.params, discrete.random_act)

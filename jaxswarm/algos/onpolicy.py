@@ -65,6 +65,16 @@ class OnPolicyConfig(AlgorithmConfig):
             (self.reward in ("team", "agent"), "reward must be 'team' or 'agent'"),
         ]
 
+    def run_checks(self, env_steps_per_phase: int) -> list[tuple[bool, str]]:
+        """A phase's env steps are cut into `num_minibatches` minibatches."""
+        return [
+            (
+                self.num_minibatches <= env_steps_per_phase,
+                "num_minibatches must be <= the env steps of one collection phase, "
+                f"collect.num_envs * collect.rollout_len = {env_steps_per_phase}",
+            )
+        ]
+
 
 def _like(x: chex.Array, ref: chex.Array) -> chex.Array:
     """x f32[T, E] with trailing unit axes to broadcast against ref f32[T, E, ...]."""
@@ -143,12 +153,6 @@ def minibatch_epochs(
 
     carry, metrics = jax.lax.scan(epoch, carry, jax.random.split(key, num_epochs))
     return carry, jax.tree.map(jnp.mean, metrics)
-
-
-def masked_mean(x: chex.Array, mask: chex.Array) -> chex.Array:
-    """Mean of x over the entries where mask (bool, x's shape) holds; 0 where none does."""
-    mask = mask.astype(x.dtype)
-    return jnp.sum(x * mask) / jnp.maximum(jnp.sum(mask), 1.0)
 
 
 def tanh_gaussian(mean: chex.Array, log_std: chex.Array) -> distrax.Distribution:

@@ -1,4 +1,4 @@
-"""QMIX (Rashid et al. 2018) on the discrete action grid (SPEC §2.5).
+"""QMIX (Rashid et al. 2018) on the discrete action grid (docs/model.md §2.5).
 
 Each agent's Q_θ(o_i, ·) over the nine grid actions (one network shared by every agent of both
 camps) is mixed into the team's
@@ -15,6 +15,10 @@ target of the team reward is
 ε-greedily, ε annealed linearly from `epsilon_start` to `epsilon_end` over the first
 `epsilon_anneal` of the run. The agent network is feed-forward: an observation holds the
 UAV's own state and its radar contacts, so QMIX's recurrent agent is not needed here.
+
+The losses are module-level functions of the agent network `q_values(agent params, obs
+f32[..., obs_dim]) -> f32[..., 9]` and the mixer `mix(mixer params, q f32[B, N], state f32[B, S])
+-> f32[B]`, over params {"agent", "mixer"}.
 """
 
 from __future__ import annotations
@@ -25,9 +29,8 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from jaxswarm import networks
-from jaxswarm.algos import common, discrete
-from jaxswarm.algos.base import Algorithm, TeamBatch, check_config
+from jaxswarm.algos import common, discrete, networks
+from jaxswarm.algos.base import CRITIC_LOSS, Q_MEAN, TARGET_MEAN, Algorithm, TeamBatch, check_config
 from jaxswarm.algos.discrete import NUM_ACTIONS
 
 
@@ -72,6 +75,26 @@ class QMIXConfig(discrete.ValueConfig):
         return self.epsilon_start + (self.epsilon_end - self.epsilon_start) * done
 
 
+def targets(q_values, mix, params, target, batch: TeamBatch, gamma: float) -> chex.Array:
+    """y f32[B] = R + γ (1 − terminated) Q̄_tot(s′, q̄′), q̄′_i = alive′_i Q_θ̄(o′_i, argmax_a
+    Q_θ(o′_i, a)): the online network picks, the target network (`target`) values."""
+    pick = jnp.argmax(q_values(params["agent"], batch.next_obs), axis=-1)
+    q_next = discrete.taken(q_values(target["agent"], batch.next_obs), pick)
+    q_next = jnp.where(batch.next_alive, q_next, 0.0)
+    q_tot_next = mix(target["mixer"], q_next, batch.next_state)
+    y = batch.reward + gamma * (1.0 - batch.terminated) * q_tot_next
+    return jax.lax.stop_gradient(y)
+
+
+def loss(q_values, mix, params, batch: TeamBatch, y: chex.Array) -> tuple[chex.Array, chex.Array]:
+    """(the importance-weighted mean of (Q_tot(s, a) − y)², Q_tot f32[B]) on the buffer's grid
+    actions, the q_i of UAVs not alive zeroed."""
+    index = discrete.to_index(batch.actions)
+    q = discrete.taken(q_values(params["agent"], batch.obs), index)
+    q_tot = mix(params["mixer"], jnp.where(batch.alive, q, 0.0), batch.state)
+    return jnp.mean(batch.weights * (q_tot - y) ** 2), q_tot
+
+
 def make_qmix(config: QMIXConfig, obs_dim: int, state_dim: int, team_size: int) -> Algorithm:
     """QMIX for camps of `team_size` agents with observations f32[obs_dim] and flattened
     team-centric global states f32[state_dim]."""
@@ -88,13 +111,8 @@ def make_qmix(config: QMIXConfig, obs_dim: int, state_dim: int, team_size: int) 
 
     (agent_def, _), (mixer_def, _) = make(jax.random.key(0))
     tx = common.adam(config.lr, config.grad_clip)
-
-    def q_values(agent, obs):
-        """Q_θ(o, ·) f32[..., 9]."""
-        return networks.merge(agent_def, agent)(obs)
-
-    def mix(mixer, q, state):
-        return networks.merge(mixer_def, mixer)(q, state)
+    q_values = lambda agent, obs: networks.merge(agent_def, agent)(obs)
+    mix = lambda mixer, q, state: networks.merge(mixer_def, mixer)(q, state)
 
     def init(key: chex.PRNGKey) -> discrete.ValueState:
         (_, agent), (_, mixer) = make(key)
@@ -110,21 +128,10 @@ def make_qmix(config: QMIXConfig, obs_dim: int, state_dim: int, team_size: int) 
 
     def update(state: discrete.ValueState, batch: TeamBatch, key: chex.PRNGKey):
         del key
-        pick = jnp.argmax(q_values(state.params["agent"], batch.next_obs), axis=-1)
-        q_next = discrete.taken(q_values(state.target["agent"], batch.next_obs), pick)
-        q_next = jnp.where(batch.next_alive, q_next, 0.0)
-        q_tot_next = mix(state.target["mixer"], q_next, batch.next_state)
-        y = batch.reward + config.gamma * (1.0 - batch.terminated) * q_tot_next
-        y = jax.lax.stop_gradient(y)
-        index = discrete.to_index(batch.actions)
-
-        def loss(params):
-            q = discrete.taken(q_values(params["agent"], batch.obs), index)
-            q_tot = mix(params["mixer"], jnp.where(batch.alive, q, 0.0), batch.state)
-            return jnp.mean(batch.weights * (q_tot - y) ** 2), q_tot
-
-        state, loss_q, q_tot = discrete.value_step(tx, state, loss, config.tau)
-        metrics = {"critic_loss": loss_q, "q_mean": jnp.mean(q_tot), "target_mean": jnp.mean(y)}
+        y = targets(q_values, mix, state.params, state.target, batch, config.gamma)
+        bound = lambda params: loss(q_values, mix, params, batch, y)
+        state, loss_q, q_tot = discrete.value_step(tx, state, bound, config.tau)
+        metrics = {CRITIC_LOSS: loss_q, Q_MEAN: jnp.mean(q_tot), TARGET_MEAN: jnp.mean(y)}
         return state, metrics, jnp.abs(q_tot - y)
 
     return Algorithm(

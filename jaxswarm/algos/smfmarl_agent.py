@@ -1,9 +1,10 @@
-"""SMFMARL with a per-agent decomposed coalition value (`SMFMARLConfig.critic_view = "agent"`).
+"""SMFMARL's agent view (`SMFMARLConfig.critic_view = "agent"`, the default): a coalition's
+value is the sum of its members' own values.
 
-The team view (SPEC §2.3, `jaxswarm.algos.smfmarl`) learns one coalition value v(s, m, c) per
-team state from the team reward. Here a coalition's value is the sum of its members' own
-values, each from the member's own observation and action and the coalition's mean field
-(eq. 13, mean of the members' actions, and the size fraction c):
+The team view (docs/model.md §2.3, `jaxswarm.algos.smfmarl_team`) learns one coalition value
+v(s, m, c) per team state from the team reward. Here each member's value comes from its own
+observation and action and the coalition's mean field (eq. 13, mean of the members' actions,
+and the size fraction c):
 
     v(C) = Σ_{j ∈ C} q_φ(o_j, a_j, m_C, c_C),
 
@@ -30,29 +31,124 @@ q is `networks.MemberCritic`: w·relu(P(o_j, a_j) + M(m, c)) + b with P computed
 and the linear M once per coalition, so every (coalition, member) pair costs O(head_width). The
 coalitions' mean fields come from cumulative sums over each sampled order
 (`shapley.coalition_sums`); N x N member masks are built only where pairs are needed ("all", or
-`member_weight` > 0).
+`member_weight` > 0). The losses below take the critic's module; `merge` makes it from params.
 """
 
 from __future__ import annotations
 
+import chex
 import jax
 import jax.numpy as jnp
 
-from jaxswarm import networks, shapley
-from jaxswarm.algos import common
+from jaxswarm.algos import common, networks, shapley
 from jaxswarm.algos.base import Algorithm, TeamBatch
 
 
+def ranks(key: chex.PRNGKey, alive: chex.Array, k: int) -> chex.Array | None:
+    """u f32[B, K, N]: K random orders of each transition's alive agents (None if K = 0)."""
+    if k == 0:
+        return None
+    keys = jax.random.split(key, alive.shape[0])
+    return jax.vmap(shapley.coalition_ranks, in_axes=(0, 0, None))(keys, alive, k)
+
+
+def coalition_sums(u, actions: chex.Array, alive: chex.Array) -> tuple[chex.Array, chex.Array]:
+    """(sum f32[B, K, N, d], count f32[B, K, N]) of each C_{k,i} (agent i's coalition, without
+    i) of the orders u (`ranks`); with u None (K = 0) one sample, every other alive agent."""
+    if u is None:
+        alive = alive.astype(actions.dtype)
+        live = actions * alive[..., None]
+        total = jnp.sum(live, -2, keepdims=True) - live
+        return total[:, None], (jnp.sum(alive, -1, keepdims=True) - alive)[:, None]
+    return jax.vmap(shapley.coalition_sums)(u, actions, alive)
+
+
+def member_masks(u, alive: chex.Array) -> chex.Array:
+    """f32[B, K, N, N]: C_{k,i} ∪ {i} for alive i (a dead i's row is empty)."""
+    n = alive.shape[-1]
+    if u is None:
+        masks = jax.vmap(shapley.grand_coalition_masks)(alive)
+    else:
+        masks = jax.vmap(shapley.masks_from_ranks)(u, alive)
+    eye = jnp.eye(n, dtype=bool)[None, None]
+    masks = (masks | eye) & alive[:, None, :, None] & alive[:, None, None, :]
+    return masks.astype(jnp.float32)
+
+
+def grand(critic, obs: chex.Array, actions: chex.Array, alive: chex.Array) -> chex.Array:
+    """q_j f32[B, N] in the grand coalition of the alive agents."""
+    n = alive.shape[-1]
+    mean, count = common.team_mean(actions, alive)
+    f = critic.field_term(mean, count / n)  # [B, H]
+    return critic.q(critic.members(obs, actions), f[:, None, :])
+
+
+def targets(merge, critics_target, next_actions, batch: TeamBatch, gamma: float) -> chex.Array:
+    """y f32[B, N]: y_i = r_i + γ (1 − terminated) alive′_i min_c q̄_c(o′_i, a′_i, m′, c′), the
+    grand coalition of the target actor's actions next_actions f32[B, N, 2] at s′."""
+    value = lambda p: grand(merge(p), batch.next_obs, next_actions, batch.next_alive)
+    q_next = jax.vmap(value)(critics_target)
+    keep = (1.0 - batch.terminated)[:, None] * batch.next_alive
+    return jax.lax.stop_gradient(batch.agent_reward + gamma * keep * jnp.min(q_next, 0))
+
+
+def critic_loss(merge, critics, batch: TeamBatch, y, u, masks, members: str):
+    """(loss, q f32[B, N] of the first critic in the grand coalition): Σ_c of the
+    importance-weighted mean over transitions of the squared errors of q(o_j, a_j, m_{C⁺},
+    c_{C⁺}) against y_j, for the member who joins each sampled coalition (members "joining")
+    or every member of it ("all", masks from `member_masks`); buffer actions."""
+    n = batch.alive.shape[-1]
+    alive = batch.alive.astype(jnp.float32)
+    total, size = coalition_sums(u, batch.actions, batch.alive)  # the mean field of C⁺_{k,i}
+    count = size + 1.0
+    means = (total + batch.actions[:, None]) / count[..., None]  # [B, K, N, d]
+
+    def one(params):
+        critic = merge(params)
+        p = critic.members(batch.obs, batch.actions)  # [B, N, H]
+        f = critic.field_term(means, count / n)  # [B, K, N, H]
+        if members == "all":
+            q = critic.q(p[:, None, None, :, :], f[:, :, :, None, :])  # member j: [B, K, i, j]
+            weight, err = masks, masks * (q - y[:, None, None, :]) ** 2
+        else:  # the joining member i only
+            q = critic.q(p[:, None], f)  # [B, K, N]
+            weight = jnp.broadcast_to(alive[:, None, :], q.shape)
+            err = weight * (q - y[:, None, :]) ** 2
+        axes = tuple(range(1, err.ndim))
+        per_transition = jnp.sum(err, axes) / jnp.maximum(jnp.sum(weight, axes), 1.0)
+        loss = jnp.mean(batch.weights * per_transition)
+        return loss, grand(critic, batch.obs, batch.actions, batch.alive)
+
+    losses, q_all = jax.vmap(one)(critics)
+    return jnp.sum(losses), q_all[0]
+
+
+def actor_objective(critic, batch: TeamBatch, actions, u, masks, member_weight: float):
+    """f32[]: the mean over alive agents i and samples k of v(C_{k,i} ∪ i) with a_i from
+    `actions` f32[B, N, 2] (the actor's) and the members' actions held fixed: agent i's own
+    q, plus `member_weight` times its effect on the members' values (masks from
+    `member_masks`, needed only then)."""
+    n = batch.alive.shape[-1]
+    fixed = jax.lax.stop_gradient(actions)
+    p_own = critic.members(batch.obs, actions)  # [B, N, H], live for agent i's own term
+    others, size = coalition_sums(u, fixed, batch.alive)  # C_{k,i} without i, held fixed
+    m_plus = (others + actions[:, None]) / (size + 1.0)[..., None]
+    f = critic.field_term(m_plus, (size + 1.0) / n)  # [B, K, N, H]
+    v = critic.q(p_own[:, None], f)  # [B, K, N]
+    if member_weight > 0:  # static: weight 0 skips the members' pair terms
+        p_fixed = jax.lax.stop_gradient(critic.members(batch.obs, fixed))  # [B, N, H]
+        q_members = critic.q(p_fixed[:, None, None], f[:, :, :, None])  # [B, K, i, j]
+        without_i = masks * (1.0 - jnp.eye(n))[None, None]
+        v = v + member_weight * jnp.sum(without_i * q_members, -1)
+    return common.masked_mean(v, jnp.broadcast_to(batch.alive[:, None, :], v.shape))
+
+
 def make_smfmarl_agent(config, obs_dim: int, state_dim: int, team_size: int) -> Algorithm:
-    """SMFMARL with per-agent decomposed coalition values (see the module docstring)."""
+    """SMFMARL's agent view (see the module docstring; `config` an `SMFMARLConfig`)."""
     del state_dim
-    n = team_size
-    k = config.num_coalitions
-    nc = config.num_critics
+    n, k = team_size, config.num_coalitions
 
-    actor = common.deterministic_actor(config, obs_dim)
-
-    def make_critic(key):
+    def make_critic(key: chex.PRNGKey) -> networks.MemberCritic:
         return networks.MemberCritic(
             obs_dim,
             config.critic_hidden,
@@ -61,130 +157,33 @@ def make_smfmarl_agent(config, obs_dim: int, state_dim: int, team_size: int) -> 
             egocentric=config.egocentric,
         )
 
-    critic_def, _ = networks.split(make_critic(jax.random.key(0)))
-    actor_tx, critic_tx = common.optimisers(config)
-
-    def init(key):
-        key_actor, key_critic = jax.random.split(key)
-        critics = [networks.split(make_critic(c))[1] for c in jax.random.split(key_critic, nc)]
-        return common.init_state(actor.init(key_actor), critics, actor_tx, critic_tx)
-
+    parts = common.parts(config, obs_dim, make_critic)
     pairs = config.critic_members == "all" or config.member_weight > 0  # static
 
-    def ranks(key, alive):
-        """u f32[B, K, N]: K random orders of each transition's alive agents (None if K = 0)."""
-        if k == 0:
-            return None
-        keys = jax.random.split(key, alive.shape[0])
-        return jax.vmap(shapley.coalition_ranks, in_axes=(0, 0, None))(keys, alive, k)
-
-    def coalition_sums(u, actions, alive):
-        """(sum f32[B, K, N, d], count f32[B, K, N]) of each C_{k,i} (agent i's coalition,
-        without i); with K = 0 one sample, every other alive agent."""
-        if k == 0:
-            alive = alive.astype(actions.dtype)
-            live = actions * alive[..., None]
-            total = jnp.sum(live, -2, keepdims=True) - live
-            return total[:, None], (jnp.sum(alive, -1, keepdims=True) - alive)[:, None]
-        return jax.vmap(shapley.coalition_sums)(u, actions, alive)
-
-    def member_masks(u, alive):
-        """f32[B, K, N, N]: C_{k,i} ∪ {i} for alive i (a dead i's row is empty)."""
-        if k == 0:
-            masks = jax.vmap(shapley.grand_coalition_masks)(alive)
-        else:
-            masks = jax.vmap(shapley.masks_from_ranks)(u, alive)
-        eye = jnp.eye(n, dtype=bool)[None, None]
-        masks = (masks | eye) & alive[:, None, :, None] & alive[:, None, None, :]
-        return masks.astype(jnp.float32)
-
-    def grand(critic, obs, actions, alive):
-        """q_j in the grand coalition of the alive agents, f32[B, N]."""
-        mean, count = common.team_mean(actions, alive)
-        f = critic.field_term(mean, count / n)  # [B, H]
-        return critic.q(critic.members(obs, actions), f[:, None, :])
-
-    def update(state, batch: TeamBatch, key):
+    def update(state: common.ActorCriticState, batch: TeamBatch, key: chex.PRNGKey):
         key_masks, key_smooth = jax.random.split(key)
-        u = ranks(key_masks, batch.alive)
+        u = ranks(key_masks, batch.alive, k)
         masks = member_masks(u, batch.alive) if pairs else None
-        alive = batch.alive.astype(jnp.float32)
-
-        a_next = actor.policy(state.actor_target, batch.next_obs, None)
+        a_next = parts.actor.policy(state.actor_target, batch.next_obs, None)
         a_next = common.smooth_targets(a_next, key_smooth, config.target_noise)
-        q_next = jax.vmap(
-            lambda p: grand(networks.merge(critic_def, p), batch.next_obs, a_next, batch.next_alive)
-        )(state.critic_target)
-        keep = (1.0 - batch.terminated)[:, None] * batch.next_alive
-        y = jax.lax.stop_gradient(batch.agent_reward + config.gamma * keep * jnp.min(q_next, 0))
-
-        # the mean field of C⁺_{k,i} = C_{k,i} ∪ {i}, buffer actions: [B, K, N, d]
-        total, size = coalition_sums(u, batch.actions, batch.alive)
-        count = size + 1.0
-        means = (total + batch.actions[:, None]) / count[..., None]
-
-        def critic_loss(params):
-            critic = networks.merge(critic_def, params)
-            p = critic.members(batch.obs, batch.actions)  # [B, N, H]
-            f = critic.field_term(means, count / n)  # [B, K, N, H]
-            if config.critic_members == "all":
-                q = critic.q(p[:, None, None, :, :], f[:, :, :, None, :])  # member j: [B, K, i, j]
-                weight, err = masks, masks * (q - y[:, None, None, :]) ** 2
-            else:  # the joining member i only
-                q = critic.q(p[:, None], f)  # [B, K, N]
-                weight = jnp.broadcast_to(alive[:, None, :], q.shape)
-                err = weight * (q - y[:, None, :]) ** 2
-            axes = tuple(range(1, err.ndim))
-            per_transition = jnp.sum(err, axes) / jnp.maximum(jnp.sum(weight, axes), 1.0)
-            loss = jnp.mean(batch.weights * per_transition)
-            q_all = grand(critic, batch.obs, batch.actions, batch.alive)
-            return loss, q_all
-
-        def critics_loss(params):
-            losses, q_all = jax.vmap(critic_loss)(params)
-            return jnp.sum(losses), q_all[0]
-
-        (loss_c, q_all), grads = jax.value_and_grad(critics_loss, has_aux=True)(state.critic)
-        critic_params, critic_opt = common.apply(critic_tx, grads, state.critic_opt, state.critic)
-
-        critic = networks.merge(critic_def, jax.tree.map(lambda x: x[0], state.critic))
-
-        def objective_of(a):  # [B, N, d]
-            fixed = jax.lax.stop_gradient(a)
-            p_own = critic.members(batch.obs, a)  # [B, N, H], live for agent i's own term
-            others, size = coalition_sums(u, fixed, batch.alive)  # C_{k,i} without i, held fixed
-            m_plus = (others + a[:, None]) / (size + 1.0)[..., None]
-            f = critic.field_term(m_plus, (size + 1.0) / n)  # [B, K, N, H]
-            v = critic.q(p_own[:, None], f)  # [B, K, N]
-            if config.member_weight > 0:  # static: weight 0 skips the members' pair terms
-                p_fixed = jax.lax.stop_gradient(critic.members(batch.obs, fixed))  # [B, N, H]
-                q_members = critic.q(p_fixed[:, None, None], f[:, :, :, None])  # [B, K, i, j]
-                without_i = masks * (1.0 - jnp.eye(n))[None, None]
-                v = v + config.member_weight * jnp.sum(without_i * q_members, -1)
-            valid = jnp.broadcast_to(alive[:, None, :], v.shape)
-            return jnp.sum(valid * v) / jnp.maximum(jnp.sum(valid), 1.0)
-
-        actor_params, actor_opt, loss_a, objective = common.actor_step(
-            actor, actor_tx, config, state, batch.obs, objective_of
+        y = targets(parts.merge, state.critic_target, a_next, batch, config.gamma)
+        members, weight = config.critic_members, config.member_weight
+        state, step = common.update(
+            parts,
+            config,
+            state,
+            batch.obs,
+            lambda critics: critic_loss(parts.merge, critics, batch, y, u, masks, members),
+            lambda first, a, _: actor_objective(parts.merge(first), batch, a, u, masks, weight),
         )
-        new_state = common.advance(
-            state, actor_params, critic_params, actor_opt, critic_opt, config.tau
-        )
-        n_alive = jnp.maximum(jnp.sum(alive), 1.0)
-        metrics = {
-            "critic_loss": loss_c / nc,
-            "actor_loss": loss_a,
-            "q_mean": objective,
-            "target_mean": jnp.sum(alive * y) / n_alive,
-        }
-        td = jnp.abs(q_all - y) * alive
-        priorities = jnp.sum(td, -1) / jnp.maximum(jnp.sum(alive, -1), 1.0)
-        return new_state, metrics, priorities
+        alive = batch.alive.astype(jnp.float32)
+        metrics = common.metrics(config, step, common.masked_mean(y, batch.alive))
+        return state, metrics, common.per_transition(step.critic_aux - y, alive)
 
-    def coalition_value(state, obs, global_state, actions):
+    def coalition_value(state: common.ActorCriticState, obs, global_state, actions):
         """v(member_mask) = Σ_{j ∈ C} q(o_j, a_j, m_C, |C| / N), the first critic."""
         del global_state
-        critic = networks.merge(critic_def, jax.tree.map(lambda x: x[0], state.critic))
+        critic = parts.merge(jax.tree.map(lambda x: x[0], state.critic))
         p = critic.members(obs, actions)  # [N, H]
 
         def value(member):
@@ -194,11 +193,4 @@ def make_smfmarl_agent(config, obs_dim: int, state_dim: int, team_size: int) -> 
 
         return value
 
-    return Algorithm(
-        init,
-        actor.act,
-        update,
-        actor.policy,
-        lambda state: state.actor,
-        coalition_value=coalition_value,
-    )
+    return common.algorithm(parts, update, coalition_value)

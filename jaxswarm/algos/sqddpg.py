@@ -1,12 +1,12 @@
 """SQDDPG (Wang et al. 2020): deterministic actors and a Shapley Q critic built from approximate
-marginal contributions (SPEC §2.5), the variant that SMFMARL's mean field replaces.
+marginal contributions (docs/model.md §2.5), the variant that SMFMARL's mean field replaces.
 
 Agent i's Shapley Q-value averages a learnt marginal contribution over K sampled coalitions:
 
     Q^Φ_i(s, a) = alive_i · (1/K) Σ_k Φ̂_φ(s, a ⊙ 1[C_{k,i} ∪ {i}], i),
 
-C_{k,i} the alive agents before i in the k-th random order (`jaxswarm.shapley.coalition_masks`)
-and a ⊙ 1[·] the joint action with the actions outside the coalition (and of UAVs not alive)
+C_{k,i} the alive agents before i in the k-th random order (`shapley.coalition_masks`) and
+a ⊙ 1[·] the joint action with the actions outside the coalition (and of UAVs not alive)
 masked by zeros. The critic regresses the team's Σ_i Q^Φ_i(s, a) on the buffer's actions onto
 
     y = R + γ (1 − terminated) Σ_i Q^Φ̄_i(s′, μ_θ̄(o′)),
@@ -27,8 +27,7 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from jaxswarm import networks, shapley
-from jaxswarm.algos import common
+from jaxswarm.algos import common, networks, shapley
 from jaxswarm.algos.base import Algorithm, TeamBatch, check_config
 from jaxswarm.algos.common import ACTION_DIM
 
@@ -75,77 +74,70 @@ def shapley_q(
     return jnp.where(alive, jnp.mean(phi, axis=1), 0.0)
 
 
+def team_q(critic, state, actions, alive, masks) -> chex.Array:
+    """Σ_i Q^Φ_i f32[B] when every agent's joint action is `actions` f32[B, N, d]."""
+    n = alive.shape[-1]
+    joints = jnp.broadcast_to(actions[:, None], (actions.shape[0], n) + actions.shape[1:])
+    return jnp.sum(shapley_q(critic, state, joints, alive, masks), axis=-1)
+
+
+def targets(merge, critics_target, next_actions, masks_next, batch: TeamBatch, gamma: float):
+    """y f32[B] = R + γ (1 − terminated) min_c Σ_i Q^Φ̄_{c,i}(s′, a′): critics_target the
+    target critics' params (stacked [C]; merge(params) -> `MarginalCritic`), next_actions
+    f32[B, N, 2] the target actor's, masks_next bool[B, K, N, N] fresh coalitions of the agents
+    alive after the step."""
+    value = lambda p: team_q(merge(p), batch.next_state, next_actions, batch.next_alive, masks_next)
+    q_next = jax.vmap(value)(critics_target)
+    y = batch.reward + gamma * (1.0 - batch.terminated) * jnp.min(q_next, axis=0)
+    return jax.lax.stop_gradient(y)
+
+
+def critic_loss(merge, critics, batch: TeamBatch, y: chex.Array, masks: chex.Array):
+    """(loss, Σ_i Q^Φ_i f32[B] of the first critic): Σ_c of the importance-weighted mean
+    squared error of Σ_i Q^Φ_{c,i}(s, a) on the buffer's actions against y (critics' params
+    stacked [C])."""
+    value = lambda p: team_q(merge(p), batch.state, batch.actions, batch.alive, masks)
+    pred = jax.vmap(value)(critics)
+    return jnp.mean(batch.weights * jnp.sum((pred - y) ** 2, 0)), pred[0]
+
+
+def actor_objective(critic, batch: TeamBatch, actions: chex.Array, masks: chex.Array):
+    """f32[]: the mean over alive agents i of Q^Φ_i(s, a) with a_i from `actions` f32[B, N, 2]
+    (the actor's) and the teammates' from the buffer (as MADDPG's actor)."""
+    joints = common.own_action_joints(actions, batch.actions)  # [B, i, j, d]
+    values = shapley_q(critic, batch.state, joints, batch.alive, masks)  # [B, i]
+    return common.masked_mean(values, batch.alive)
+
+
 def make_sqddpg(config: SQDDPGConfig, obs_dim: int, state_dim: int, team_size: int) -> Algorithm:
     """SQDDPG for camps of `team_size` agents with observations f32[obs_dim] and flattened
     team-centric global states f32[state_dim]."""
-    nc, n, k = config.num_critics, team_size, config.num_coalitions
-    actor = common.deterministic_actor(config, obs_dim)
+    n, k = team_size, config.num_coalitions
 
     def make_critic(key: chex.PRNGKey) -> networks.MarginalCritic:
         return networks.MarginalCritic(
             state_dim, n, config.critic_hidden, ACTION_DIM, rngs=networks.Rngs(key)
         )
 
-    critic_def, _ = networks.split(make_critic(jax.random.key(0)))
-    actor_tx, critic_tx = common.optimisers(config)
-
-    def coalitions(key: chex.PRNGKey, alive: chex.Array) -> chex.Array:
-        """Fresh coalitions per transition, masks bool[B, K, N, N]."""
-        keys = jax.random.split(key, alive.shape[0])
-        return jax.vmap(shapley.coalition_masks, in_axes=(0, 0, None))(keys, alive, k)
-
-    def team_q(params, state, actions, alive, masks):
-        """Σ_i Q^Φ_i f32[B] when every agent's joint action is `actions` f32[B, N, d]."""
-        critic = networks.merge(critic_def, params)
-        joints = jnp.broadcast_to(actions[:, None], (actions.shape[0], n) + actions.shape[1:])
-        return jnp.sum(shapley_q(critic, state, joints, alive, masks), axis=-1)
-
-    def init(key: chex.PRNGKey) -> common.ActorCriticState:
-        key_actor, key_critic = jax.random.split(key)
-        params = [networks.split(make_critic(k))[1] for k in jax.random.split(key_critic, nc)]
-        return common.init_state(actor.init(key_actor), params, actor_tx, critic_tx)
+    parts = common.parts(config, obs_dim, make_critic)
+    merge = parts.merge
 
     def update(state: common.ActorCriticState, batch: TeamBatch, key: chex.PRNGKey):
         key_now, key_next, key_smooth = jax.random.split(key, 3)
-        masks = coalitions(key_now, batch.alive)
-        masks_next = coalitions(key_next, batch.next_alive)
-
-        a_next = actor.policy(state.actor_target, batch.next_obs, None)
+        masks = shapley.sample_masks(key_now, batch.alive, k)
+        masks_next = shapley.sample_masks(key_next, batch.next_alive, k)
+        a_next = parts.actor.policy(state.actor_target, batch.next_obs, None)
         a_next = common.smooth_targets(a_next, key_smooth, config.target_noise)
-        q_next = jax.vmap(team_q, in_axes=(0, None, None, None, None))(
-            state.critic_target, batch.next_state, a_next, batch.next_alive, masks_next
+        y = targets(merge, state.critic_target, a_next, masks_next, batch, config.gamma)
+        state, step = common.update(
+            parts,
+            config,
+            state,
+            batch.obs,
+            lambda critics: critic_loss(merge, critics, batch, y, masks),
+            lambda first, actions, _: actor_objective(merge(first), batch, actions, masks),
         )
-        y = batch.reward + config.gamma * (1.0 - batch.terminated) * jnp.min(q_next, axis=0)
-        y = jax.lax.stop_gradient(y)
+        metrics = common.metrics(config, step, jnp.mean(y))
+        return state, metrics, jnp.abs(step.critic_aux - y)
 
-        def critic_loss(params):
-            pred = jax.vmap(team_q, in_axes=(0, None, None, None, None))(
-                params, batch.state, batch.actions, batch.alive, masks
-            )
-            return jnp.mean(batch.weights * jnp.sum((pred - y) ** 2, 0)), pred[0]
-
-        (loss_c, pred), grads = jax.value_and_grad(critic_loss, has_aux=True)(state.critic)
-        critic, critic_opt = common.apply(critic_tx, grads, state.critic_opt, state.critic)
-
-        first = networks.merge(critic_def, jax.tree.map(lambda x: x[0], state.critic))
-        alive = batch.alive.astype(jnp.float32)
-
-        def objective_of(actions):
-            joints = common.own_action_joints(actions, batch.actions)  # [B, i, j, d]
-            values = shapley_q(first, batch.state, joints, batch.alive, masks)  # [B, i]
-            return jnp.sum(alive * values) / jnp.maximum(jnp.sum(alive), 1.0)
-
-        actor_params, actor_opt, loss_a, objective = common.actor_step(
-            actor, actor_tx, config, state, batch.obs, objective_of
-        )
-
-        new_state = common.advance(state, actor_params, critic, actor_opt, critic_opt, config.tau)
-        metrics = {
-            "critic_loss": loss_c / nc,
-            "actor_loss": loss_a,
-            "q_mean": objective,
-            "target_mean": jnp.mean(y),
-        }
-        return new_state, metrics, jnp.abs(pred - y)
-
-    return Algorithm(init, actor.act, update, actor.policy, lambda state: state.actor)
+    return common.algorithm(parts, update)

@@ -50,6 +50,13 @@ def random_halves(key: chex.PRNGKey, count: int) -> chex.Array:
     return halves.astype(jnp.float32)
 
 
+def signed_uniforms(key: chex.PRNGKey, shape: tuple[int, int]) -> chex.Array:
+    """f32[shape] uniform in [-1, 1) at `RANDOM_BITS` resolution, from one bit draw (the reset's
+    jitter)."""
+    halves = random_halves(key, shape[0] * shape[1])
+    return (2.0 / 2**RANDOM_BITS) * halves.reshape(shape) - 1.0
+
+
 def step_draws(key: chex.PRNGKey, n_agents: int) -> tuple[chex.Array, chex.Array]:
     """The random numbers of one step from a single bit draw.
 

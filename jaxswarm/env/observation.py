@@ -178,3 +178,31 @@ def own_features(
         ],
         axis=-1,
     )
+
+
+def body_frame(obs: chex.Array) -> chex.Array:
+    """Egocentric features of observations f32[..., obs_dim] -> f32[..., obs_dim + 4·slots + 2].
+
+    The observation gives every slot's offset (Δx, Δy) in the team frame; which way to turn
+    towards a target is the sign of a product of those and the own heading (sin ψ, cos ψ),
+    which a ReLU network has to learn. This fixed, differentiable layer appends each slot's
+    offset in the UAV's own frame (forward, left) and its bearing as a unit vector (0 for
+    empty slots), and the direction to the arena centre in the own frame. The observation
+    itself is kept unchanged in front.
+    """
+    sin, cos = obs[..., 2:3], obs[..., 3:4]
+    slots = (obs.shape[-1] - OWN_DIM) // SLOT_DIM
+    slot = obs[..., OWN_DIM : OWN_DIM + slots * SLOT_DIM]
+    slot = slot.reshape(obs.shape[:-1] + (slots, SLOT_DIM))
+    dx, dy, present = slot[..., 0], slot[..., 1], slot[..., 6]
+    fwd, left = dx * cos + dy * sin, dy * cos - dx * sin
+    norm = jnp.sqrt(fwd**2 + left**2)
+    unit = lambda v: jnp.where(norm > 1e-6, v / jnp.maximum(norm, 1e-6), 0.0) * present
+    home_x, home_y = -obs[..., 4:5], -obs[..., 5:6]
+    home = jnp.concatenate([home_x * cos + home_y * sin, home_y * cos - home_x * sin], axis=-1)
+    ego = jnp.stack([fwd * present, left * present, unit(fwd), unit(left)], axis=-1)
+    return jnp.concatenate([obs, ego.reshape(obs.shape[:-1] + (4 * slots,)), home], axis=-1)
+
+
+def body_frame_dim(obs_dim: int) -> int:
+    return obs_dim + 4 * ((obs_dim - OWN_DIM) // SLOT_DIM) + 2

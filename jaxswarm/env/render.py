@@ -44,57 +44,59 @@ def draw_state(
         ever_alive: bool[n] UAVs to draw even when dead (default: all).
         trails: optional f32[T, n, 2] past positions drawn as thin lines.
     """
-    from matplotlib.patches import Circle, Wedge
-
     s = _take(state, t)
     n = s["pos"].shape[0]
     team = np.arange(n) >= n_red
-    catch_range = float(np.asarray(params.catch_range))
-    catch_deg = np.degrees(float(np.asarray(params.catch_angle)))
-    radar = float(np.asarray(params.radar_range))
-    arrow = 0.6 * catch_range
     if trails is not None:
         for i in range(n):
-            ax.plot(
-                trails[:, i, 0],
-                trails[:, i, 1],
-                lw=0.6,
-                alpha=0.5,
-                color=CAMP_COLOURS[int(team[i])],
-            )
+            colour = CAMP_COLOURS[int(team[i])]
+            ax.plot(trails[:, i, 0], trails[:, i, 1], lw=0.6, alpha=0.5, color=colour)
     for i in range(n):
         x, y = s["pos"][i]
-        colour = CAMP_COLOURS[int(team[i])]
         if not s["alive"][i]:
             if ever_alive is None or ever_alive[i]:
                 ax.plot(x, y, marker="x", color=DEAD_COLOUR, ms=6)
             continue
-        psi = s["heading"][i]
-        if show_radar:
-            ax.add_patch(Circle((x, y), radar, fill=False, lw=0.3, alpha=0.25, color=colour))
-        if show_cones:
-            d = np.degrees(psi)
-            ax.add_patch(
-                Wedge(
-                    (x, y),
-                    catch_range,
-                    d - catch_deg,
-                    d + catch_deg,
-                    alpha=0.18,
-                    color=colour,
-                    lw=0,
-                )
-            )
-        ax.arrow(
-            x,
-            y,
-            arrow * np.cos(psi),
-            arrow * np.sin(psi),
-            width=4,
-            head_width=25,
-            length_includes_head=True,
-            color=colour,
-        )
+        colour = CAMP_COLOURS[int(team[i])]
+        _draw_uav(ax, x, y, s["heading"][i], colour, params, show_radar, show_cones)
+    _draw_arena(ax, params)
+    n_red_alive = int(s["alive"][:n_red].sum())
+    n_blue_alive = int(s["alive"][n_red:].sum())
+    ax.set_title(
+        title or f"t = {int(s['t'])}   red {n_red_alive}   blue {n_blue_alive}", fontsize=9
+    )
+    ax.tick_params(labelsize=7)
+
+
+def _draw_uav(ax, x, y, psi, colour, params: EnvParams, show_radar: bool, show_cones: bool):
+    """One alive UAV: its radar circle, its catch cone and an arrow along its heading."""
+    from matplotlib.patches import Circle, Wedge
+
+    catch_range = float(np.asarray(params.catch_range))
+    catch_deg = np.degrees(float(np.asarray(params.catch_angle)))
+    if show_radar:
+        radar = float(np.asarray(params.radar_range))
+        ax.add_patch(Circle((x, y), radar, fill=False, lw=0.3, alpha=0.25, color=colour))
+    if show_cones:
+        d = np.degrees(psi)
+        cone = Wedge((x, y), catch_range, d - catch_deg, d + catch_deg, alpha=0.18, lw=0)
+        cone.set_color(colour)
+        ax.add_patch(cone)
+    arrow = 0.6 * catch_range
+    ax.arrow(
+        x,
+        y,
+        arrow * np.cos(psi),
+        arrow * np.sin(psi),
+        width=4,
+        head_width=25,
+        length_includes_head=True,
+        color=colour,
+    )
+
+
+def _draw_arena(ax, params: EnvParams) -> None:
+    """The arena's square (when there is one) and the axes' limits and labels."""
     half = float(np.asarray(params.arena_half_size))
     if half > 0:
         ax.plot(
@@ -105,12 +107,6 @@ def draw_state(
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)", fontsize=7)
     ax.set_ylabel("y (m)", fontsize=7)
-    n_red_alive = int(s["alive"][:n_red].sum())
-    n_blue_alive = int(s["alive"][n_red:].sum())
-    ax.set_title(
-        title or f"t = {int(s['t'])}   red {n_red_alive}   blue {n_blue_alive}", fontsize=9
-    )
-    ax.tick_params(labelsize=7)
 
 
 def save_frame(path: str, state: EnvState, params: EnvParams, n_red: int, **kwargs) -> None:

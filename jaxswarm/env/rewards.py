@@ -41,8 +41,9 @@ def advantage_reward(
 
     (1/n_obs) Σ_i [Δr_ji / Σ_k Δr_jk] · [(φ_max - φ_ji)/(2π) + (φ_ij - φ_max)/(2π)]
     · (D_catch - Δr_ji) / D_catch, with φ_max = catch_angle; 0 when O_j is empty.
-    `params.advantage_range` > 0 (0, the paper's form, by default) puts that range in place of
-    D_catch in the last factor, e.g. radar_range to keep it positive for every observed enemy.
+    `params.advantage_range` > 0 (400, the radar range, by default) puts that range in place
+    of D_catch in the last factor, so that it is positive for every observed enemy; 0 is the
+    paper's form.
 
     Args:
         dist, aspect (φ_ji), back_aspect (φ_ij): f32[m, n_obs]; present: bool[m, n_obs].

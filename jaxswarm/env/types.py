@@ -1,4 +1,5 @@
-"""State and parameter structs of the pursuit-evasion environment (SPEC §1.1)."""
+"""State and parameter structs of the pursuit-evasion environment (docs/model.md §1.1), and
+the default game's sizes: every layer (training, render, tournament) reads its defaults here."""
 
 from __future__ import annotations
 
@@ -7,6 +8,9 @@ import math
 import chex
 import jax.numpy as jnp
 from flax import struct
+
+# The default game's static sizes: UAVs a side, enemy and ally slots of an observation.
+TEAM_SIZE, N_OBS, N_OBS_ALLIES = 15, 5, 4
 
 
 @struct.dataclass
@@ -34,8 +38,10 @@ class EnvState:
 class EnvParams:
     """Continuous constants of the environment (vmappable; changing values never retraces).
 
-    Names and defaults follow SPEC §1.1; equation numbers are the paper's. ``substeps`` is the
-    only static field because it sets a loop length.
+    Names and defaults are docs/model.md §1.1's; equation numbers are the paper's. `substeps`
+    is the only static field because it sets a loop length. `advantage_range` 400 (the radar
+    range) in place of D_catch keeps eq. 18 positive for every observed enemy in a good
+    position; 0 is the paper's formula as written (docs/design.md, "Defaults").
     """
 
     dt: float = 0.5
@@ -70,7 +76,7 @@ class EnvParams:
     lose_penalty: float = -20.0
     draw_reward: float = 0.0
     advantage_weight: float = 1.0
-    advantage_range: float = 0.0
+    advantage_range: float = 400.0
 
 
 def density_scaled(params: EnvParams, team_size: int, reference: int = 15) -> EnvParams:

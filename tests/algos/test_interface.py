@@ -10,12 +10,12 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from jaxswarm.config import ALGORITHMS, TrainConfig
-from tests.algos.test_onpolicy import as_trajectories
-from tests.algos.test_smfmarl import OBS, STATE, B, N, make_batch
+from jaxswarm.algos.base import METRICS
+from jaxswarm.training.config import ALGORITHMS, TrainConfig
+from tests.algos.conftest import OBS, STATE, B, N, as_trajectories, make_batch
 
 SMALL = {"actor_hidden": (8,), "critic_hidden": (8,), "hidden": (8,)}
-KEYS = {"critic_loss", "q_mean", "target_mean"}
+KEYS = set(METRICS)  # what every algorithm reports
 
 
 @functools.cache

@@ -7,17 +7,22 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxswarm import networks
-from jaxswarm.algos import MADDPGConfig, make_maddpg
+from jaxswarm.algos import MADDPGConfig, maddpg, make_maddpg, networks
 from jaxswarm.algos.common import own_action_joints
-from tests.algos.test_smfmarl import (
+from tests.algos.conftest import (
+    CRITICS,
+    GAMMA,
     OBS,
     PLAIN,
     STATE,
     B,
     N,
     assert_critic_fits_a_fixed_batch,
+    batch_with_variety,
+    close,
+    host,
     make_batch,
+    random_actions,
 )
 
 SMALL = MADDPGConfig(actor_hidden=(16,), critic_hidden=(16,), gamma=0.9, **PLAIN)
@@ -120,3 +125,64 @@ def test_config_validation():
         MADDPGConfig(num_critics=3)
     with pytest.raises(ValueError, match=r"maddpg\.reward"):
         MADDPGConfig(reward="own")
+
+
+# ----------------------------------------------------------- the losses, by hand
+def maddpg_q(p, state, actions, alive, own):
+    joint = jnp.sum(jnp.where(alive[..., None], actions, 0.0), (-2, -1))
+    return p * (jnp.sum(state, -1) + joint + (0.0 if own is None else jnp.sum(own, -1)))
+
+
+@pytest.mark.parametrize("per_agent", [False, True])
+def test_maddpg_targets_of_the_team_or_of_each_agent(per_agent):
+    batch = batch_with_variety(jax.random.key(6))
+    a_next = random_actions(7)
+    own = jax.random.normal(jax.random.key(8), (B, N, 3)) if per_agent else None
+    y = maddpg.targets(maddpg_q, CRITICS, own, a_next, batch, GAMMA)
+    b_, a_ = host(batch), np.asarray(a_next)
+    for b in range(B):
+        joint = a_[b][b_.next_alive[b]].sum()
+        if not per_agent:
+            q = min(p * (b_.next_state[b].sum() + joint) for p in (1.0, 0.5))
+            close(y[b], b_.reward[b] + GAMMA * (1 - b_.terminated[b]) * q)
+            continue
+        for i in range(N):
+            extra = np.asarray(own)[b, i].sum()
+            q = min(p * (b_.next_state[b].sum() + joint + extra) for p in (1.0, 0.5))
+            keep = (1 - b_.terminated[b]) * b_.next_alive[b, i]
+            close(y[b, i], b_.agent_reward[b, i] + GAMMA * keep * q)
+
+
+@pytest.mark.parametrize("per_agent", [False, True])
+def test_maddpg_critic_loss_of_the_team_or_of_each_alive_agent(per_agent):
+    batch = batch_with_variety(jax.random.key(9))
+    own = jax.random.normal(jax.random.key(10), (B, N, 3)) if per_agent else None
+    y = jax.random.normal(jax.random.key(11), (B, N) if per_agent else (B,))
+    loss, pred = maddpg.critic_loss(maddpg_q, CRITICS, own, batch, y)
+    b_, y_ = host(batch), np.asarray(y)
+    total = 0.0
+    for b in range(B):
+        base = b_.state[b].sum() + b_.actions[b][b_.alive[b]].sum()
+        if not per_agent:
+            total += b_.weights[b] * sum((p * base - y_[b]) ** 2 for p in (1.0, 0.5))
+            close(pred[b], base)
+            continue
+        for i in np.flatnonzero(b_.alive[b]):
+            value = base + np.asarray(own)[b, i].sum()
+            total += b_.weights[b] * sum((p * value - y_[b, i]) ** 2 for p in (1.0, 0.5))
+            close(pred[b, i], value)
+    close(loss, total / (b_.alive.sum() if per_agent else B))
+
+
+def test_maddpg_actor_objective_replaces_only_agent_is_action():
+    batch = batch_with_variety(jax.random.key(12))
+    actions = random_actions(13)
+    obj = maddpg.actor_objective(maddpg_q, 1.0, None, batch, actions)
+    b_, a_ = host(batch), np.asarray(actions)
+    values = []
+    for b in range(B):
+        for i in np.flatnonzero(b_.alive[b]):
+            joint = b_.actions[b].copy()
+            joint[i] = a_[b, i]
+            values.append(b_.state[b].sum() + joint[b_.alive[b]].sum())
+    close(obj, np.mean(values))

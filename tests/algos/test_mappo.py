@@ -8,11 +8,21 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxswarm import networks
-from jaxswarm.algos import MAPPOConfig, make_mappo
+from jaxswarm.algos import MAPPOConfig, make_mappo, mappo, networks, onpolicy
 from jaxswarm.algos.mappo import MAX_LOG_RATIO, clipped_objective
-from tests.algos.test_onpolicy import as_trajectories, assert_critic_fits_terminal_trajectories
-from tests.algos.test_smfmarl import OBS, STATE, N, make_batch
+from tests.algos.conftest import (
+    GAMMA,
+    OBS,
+    STATE,
+    B,
+    N,
+    as_trajectories,
+    assert_critic_fits_terminal_trajectories,
+    batch_with_variety,
+    close,
+    host,
+    make_batch,
+)
 
 SMALL = MAPPOConfig(actor_hidden=(8,), critic_hidden=(16,), egocentric=False)
 
@@ -68,3 +78,73 @@ def test_greedy_is_tanh_of_the_mean_and_act_samples_around_it(built):
     u = np.arctanh(np.clip(np.asarray(samples), -0.999999, 0.999999))
     np.testing.assert_allclose(u.mean(0), mean, atol=0.05)
     np.testing.assert_allclose(u.std(0), np.exp(SMALL.log_std_init), rtol=0.05)
+
+
+# ----------------------------------------------------------- the losses, by hand
+def mappo_pi(params, obs):
+    mean = params["w"] * obs[..., :2]
+    return onpolicy.tanh_gaussian(mean, params["log_std"]), mean
+
+
+def mappo_value(params, state, obs):
+    return params * (jnp.sum(state, -1)[..., None] + jnp.sum(obs, -1))
+
+
+def tanh_gaussian_log_prob_np(mean, log_std, a):
+    u = np.arctanh(a)
+    sigma = np.exp(log_std)
+    normal = -0.5 * ((u - mean) / sigma) ** 2 - log_std - 0.5 * np.log(2 * np.pi)
+    return (normal - np.log(1 - a**2)).sum()
+
+
+def test_mappo_phase_data_and_loss_by_hand():
+    config = MAPPOConfig(gamma=GAMMA, gae_lambda=0.95, value_coef=0.5, entropy_coef=0.01)
+    batch = batch_with_variety(jax.random.key(48))
+    batch = batch._replace(actions=0.9 * batch.actions, done=jnp.ones(B))
+    params = {"w": 0.7, "log_std": jnp.array([-0.5, -0.3]), "value": 0.2}
+    data = mappo.phase_data(
+        mappo_pi, mappo_value, params, jax.tree.map(lambda x: x[None], batch), config
+    )
+    b_ = host(batch)
+    alive = b_.alive
+    v = 0.2 * (b_.state.sum(-1)[:, None] + b_.obs.sum(-1))
+    v_next = 0.2 * (b_.next_state.sum(-1)[:, None] + b_.next_obs.sum(-1))
+    returns = b_.reward[:, None] + GAMMA * (1 - b_.terminated)[:, None] * v_next  # one step
+    close(data["returns"], returns)
+    raw = returns - v
+    mean = raw[alive].mean()
+    std = np.sqrt(((raw - mean) ** 2)[alive].mean())
+    close(data["advantage"], (raw - mean) / (std + 1e-8))
+    log_std = np.array([-0.5, -0.3])
+    old = [
+        tanh_gaussian_log_prob_np(0.7 * b_.obs[b, i, :2], log_std, b_.actions[b, i])
+        for b in range(B)
+        for i in range(N)
+    ]
+    np.testing.assert_allclose(
+        np.asarray(data["old_log_prob"]).reshape(-1), old, rtol=1e-4, atol=1e-4
+    )
+
+    moved = {"w": 0.6, "log_std": jnp.array([-0.4, -0.3]), "value": 0.25}
+    total, (policy, value, entropy, _, v_new) = mappo.loss(
+        mappo_pi, mappo_value, moved, data, config
+    )
+    obs, actions = np.asarray(data["obs"]), np.asarray(data["actions"])
+    states = np.asarray(data["state"])
+    surrogate, errors, entropies = [], [], []
+    for m in range(B):
+        for i in np.flatnonzero(alive[m]):
+            mu = 0.6 * obs[m, i, :2]
+            new = tanh_gaussian_log_prob_np(mu, np.array([-0.4, -0.3]), actions[m, i])
+            ratio = np.exp(new - np.asarray(data["old_log_prob"])[m, i])
+            adv = np.asarray(data["advantage"])[m, i]
+            surrogate.append(min(ratio * adv, np.clip(ratio, 0.8, 1.2) * adv))
+            want_v = 0.25 * (states[m].sum() + obs[m, i].sum())
+            close(v_new[m, i], want_v)
+            errors.append((want_v - np.asarray(data["returns"])[m, i]) ** 2)
+            entropies.append((0.5 * np.log(2 * np.pi * np.e) + np.array([-0.4, -0.3])).sum())
+    close(policy, -np.mean(surrogate))
+    close(value, np.mean(errors))
+    close(entropy, np.mean(entropies))
+    l2 = config.action_l2 * np.mean((0.6 * obs[..., :2]) ** 2)
+    close(total, -np.mean(surrogate) + 0.5 * np.mean(errors) - 0.01 * np.mean(entropies) + l2)

@@ -7,17 +7,23 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxswarm import networks
-from jaxswarm.algos import MFACConfig, make_mfac
+from jaxswarm.algos import MFACConfig, make_mfac, mfac, networks
 from jaxswarm.algos.mfac import others_mean
-from tests.algos.test_smfmarl import (
+from tests.algos.conftest import (
+    CRITICS,
+    GAMMA,
     OBS,
     PLAIN,
     STATE,
     B,
     N,
     assert_critic_fits_a_fixed_batch,
+    batch_with_variety,
+    close,
+    host,
     make_batch,
+    mean_of,
+    random_actions,
 )
 
 SMALL = MFACConfig(actor_hidden=(16,), critic_hidden=(16,), gamma=0.9, **PLAIN)
@@ -88,3 +94,63 @@ def test_config_validation():
         MFACConfig(tau=0.0)
     with pytest.raises(ValueError, match=r"mfac\.num_critics"):
         MFACConfig(num_critics=3)
+
+
+# ----------------------------------------------------------- the losses, by hand
+def mfac_q(p, obs, actions, mean):
+    return p * (jnp.sum(obs, -1) + jnp.sum(actions, -1) + 2 * jnp.sum(mean, -1))
+
+
+def mfac_q_np(p, o, a, m):
+    return p * (o.sum() + a.sum() + 2 * m.sum())
+
+
+def test_mfac_targets_bootstrap_each_agent_from_the_minimum_target_critic():
+    batch = batch_with_variety(jax.random.key(0))
+    a_next = random_actions(1)
+    y = mfac.targets(mfac_q, CRITICS, a_next, batch, GAMMA)
+    b_, a_ = host(batch), np.asarray(a_next)
+    for b in range(B):
+        for i in range(N):
+            others = [j for j in range(N) if j != i and b_.next_alive[b, j]]
+            m = mean_of(a_[b], others)
+            q = min(mfac_q_np(p, b_.next_obs[b, i], a_[b, i], m) for p in (1.0, 0.5))
+            keep = (1 - b_.terminated[b]) * b_.next_alive[b, i]
+            close(y[b, i], b_.agent_reward[b, i] + GAMMA * keep * q)
+
+
+def test_mfac_critic_loss_sums_the_critics_weighted_errors_over_alive_agents():
+    batch = batch_with_variety(jax.random.key(2))
+    y = jax.random.normal(jax.random.key(3), (B, N))
+    loss, pred = mfac.critic_loss(mfac_q, CRITICS, batch, y)
+    b_, y_ = host(batch), np.asarray(y)
+    total, first = 0.0, np.zeros((B, N))
+    for b in range(B):
+        for i in range(N):
+            others = [j for j in range(N) if j != i and b_.alive[b, j]]
+            for c, p in enumerate((1.0, 0.5)):
+                q = mfac_q_np(p, b_.obs[b, i], b_.actions[b, i], mean_of(b_.actions[b], others))
+                first[b, i] = q if c == 0 else first[b, i]
+                total += b_.weights[b] * b_.alive[b, i] * (q - y_[b, i]) ** 2
+    close(loss, total / b_.alive.sum())
+    close(pred, first)
+
+
+def test_mfac_actor_objective_reads_each_agents_own_action_and_the_buffers_mean_field():
+    batch = batch_with_variety(jax.random.key(4))
+    actions = random_actions(5)
+    obj, grad = jax.value_and_grad(lambda a: mfac.actor_objective(mfac_q, 1.0, batch, a))(actions)
+    b_, a_ = host(batch), np.asarray(actions)
+    values = [
+        mfac_q_np(
+            1.0,
+            b_.obs[b, i],
+            a_[b, i],
+            mean_of(b_.actions[b], [j for j in range(N) if j != i and b_.alive[b, j]]),
+        )
+        for b in range(B)
+        for i in range(N)
+        if b_.alive[b, i]
+    ]
+    close(obj, np.mean(values))
+    close(grad[:, -1], 0.0)  # the dead agent's action counts for nothing

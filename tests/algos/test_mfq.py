@@ -8,10 +8,21 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxswarm import networks
-from jaxswarm.algos import MFQConfig, discrete, make_mfq
-from tests.algos.test_qmix import grid_batch
-from tests.algos.test_smfmarl import OBS, STATE, B, N, assert_critic_fits_a_fixed_batch
+from jaxswarm.algos import MFQConfig, discrete, make_mfq, mfq, networks
+from tests.algos.conftest import (
+    GAMMA,
+    OBS,
+    STATE,
+    B,
+    N,
+    assert_critic_fits_a_fixed_batch,
+    batch_with_variety,
+    close,
+    grid_batch,
+    host,
+    mean_of,
+    softmax_np,
+)
 
 T = 0.5
 SMALL = MFQConfig(hidden=(16,), gamma=0.9, egocentric=False, temperature=T)
@@ -91,3 +102,51 @@ def test_td_loss_decreases_on_a_fixed_batch():
 def test_config_validation():
     with pytest.raises(ValueError, match=r"mfq\.temperature"):
         MFQConfig(temperature=0.0)
+
+
+# ----------------------------------------------------------- the losses, by hand
+def mfq_q(params, obs, mean_field):
+    return params * (jnp.sin(jnp.arange(9.0) * jnp.sum(obs, -1, keepdims=True)) + mean_field)
+
+
+def mfq_q_np(params, o, m):
+    return params * (np.sin(np.arange(9.0) * o.sum()) + m)
+
+
+def test_mfq_targets_are_the_boltzmann_value_at_the_teammates_next_mean_field():
+    batch = batch_with_variety(jax.random.key(41), grid=True)
+    temperature = 0.5
+    y = mfq.targets(mfq_q, 0.7, batch, GAMMA, temperature)
+    b_ = host(batch)
+    onehot = np.eye(9)[np.asarray(discrete.to_index(batch.actions))]
+    for b in range(B):
+        now = [
+            mean_of(onehot[b], [j for j in range(N) if j != i and b_.alive[b, j]]) for i in range(N)
+        ]
+        pi_next = [
+            softmax_np(mfq_q_np(0.7, b_.next_obs[b, j], now[j]) / temperature) for j in range(N)
+        ]
+        for i in range(N):
+            mates = [j for j in range(N) if j != i and b_.next_alive[b, j]]
+            m = mean_of(np.array(pi_next), mates)
+            q = mfq_q_np(0.7, b_.next_obs[b, i], m)
+            v = (softmax_np(q / temperature) * q).sum()
+            keep = (1 - b_.terminated[b]) * b_.next_alive[b, i]
+            close(y[b, i], b_.agent_reward[b, i] + GAMMA * keep * v)
+
+
+def test_mfq_loss_is_the_weighted_td_error_of_each_alive_agent():
+    batch = batch_with_variety(jax.random.key(42), grid=True)
+    y = jax.random.normal(jax.random.key(43), (B, N))
+    loss, q = mfq.loss(mfq_q, 0.7, batch, y)
+    b_, y_ = host(batch), np.asarray(y)
+    index = np.asarray(discrete.to_index(batch.actions))
+    onehot = np.eye(9)[index]
+    total = 0.0
+    for b in range(B):
+        for i in range(N):
+            m = mean_of(onehot[b], [j for j in range(N) if j != i and b_.alive[b, j]])
+            value = mfq_q_np(0.7, b_.obs[b, i], m)[index[b, i]]
+            close(q[b, i], value)
+            total += b_.weights[b] * b_.alive[b, i] * (value - y_[b, i]) ** 2
+    close(loss, total / b_.alive.sum())

@@ -8,25 +8,7 @@ import numpy as np
 import pytest
 
 from jaxswarm.algos import onpolicy
-from tests.algos.test_smfmarl import B, make_batch
-
-
-def as_trajectories(batch):
-    """make_batch's B transitions as on-policy trajectories [2, B/2]."""
-    return jax.tree.map(lambda x: x.reshape((2, B // 2) + x.shape[1:]), batch)
-
-
-def assert_critic_fits_terminal_trajectories(algo, state, batch, steps: int):
-    """`steps` updates on terminal trajectories cut the critic loss tenfold, and its targets
-    are the rewards themselves; shared by the on-policy algorithms' tests."""
-    update = jax.jit(algo.update)
-    losses = []
-    for step in range(steps):
-        state, metrics, _ = update(state, batch, jax.random.key(step))
-        losses.append(float(metrics["critic_loss"]))
-    assert losses[-1] < 0.1 * losses[0]
-    np.testing.assert_allclose(float(metrics["target_mean"]), float(batch.reward.mean()), 1e-6)
-    return state
+from tests.algos.conftest import make_batch
 
 
 def gae_by_hand(r, v, v_next, term, done, gamma, lam):

@@ -8,15 +8,18 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxswarm import networks
-from jaxswarm.algos import QMIXConfig, discrete, make_qmix
-from tests.algos.test_smfmarl import (
+from jaxswarm.algos import QMIXConfig, discrete, make_qmix, networks, qmix
+from tests.algos.conftest import (
+    GAMMA,
     OBS,
     STATE,
     B,
     N,
     assert_critic_fits_a_fixed_batch,
-    make_batch,
+    batch_with_variety,
+    close,
+    grid_batch,
+    host,
 )
 from tests.helpers import numpy_dense, numpy_mlp
 
@@ -25,12 +28,6 @@ SMALL = QMIXConfig(hidden=(16,), mixer_embed=8, hyper_hidden=8, gamma=0.9, egoce
 
 def mixer(seed=0):
     return networks.QMixer(STATE, N, 8, 8, rngs=networks.Rngs(seed))
-
-
-def grid_batch(key, **kwargs):
-    """A TeamBatch whose actions lie on the grid (as a discrete algorithm's do)."""
-    batch = make_batch(key, **kwargs)
-    return batch._replace(actions=discrete.to_action(discrete.to_index(batch.actions)))
 
 
 def mix_by_hand(net: networks.QMixer, q, state) -> float:
@@ -138,3 +135,45 @@ def test_config_validation():
         QMIXConfig(epsilon_start=0.1, epsilon_end=0.5)
     with pytest.raises(ValueError, match=r"qmix\.lr"):
         QMIXConfig(lr=0.0)
+
+
+# ----------------------------------------------------------- the losses, by hand
+def qmix_q(agent, obs):
+    return agent * jnp.sin(jnp.arange(9.0) * jnp.sum(obs, -1, keepdims=True))
+
+
+def qmix_q_np(agent, o):
+    return agent * np.sin(np.arange(9.0) * o.sum())
+
+
+def qmix_mix(mixer, q, state):
+    return mixer * jnp.sum(q, -1) + jnp.sum(state, -1)
+
+
+def test_qmix_targets_are_double_q_through_the_target_mixer():
+    batch = batch_with_variety(jax.random.key(38), grid=True)
+    params, target = {"agent": 1.0, "mixer": 2.0}, {"agent": 0.5, "mixer": 1.5}
+    y = qmix.targets(qmix_q, qmix_mix, params, target, batch, GAMMA)
+    b_ = host(batch)
+    for b in range(B):
+        q_next = 0.0
+        for i in np.flatnonzero(b_.next_alive[b]):
+            pick = np.argmax(qmix_q_np(1.0, b_.next_obs[b, i]))  # the online network picks
+            q_next += qmix_q_np(0.5, b_.next_obs[b, i])[pick]
+        q_tot = 1.5 * q_next + b_.next_state[b].sum()
+        close(y[b], b_.reward[b] + GAMMA * (1 - b_.terminated[b]) * q_tot)
+
+
+def test_qmix_loss_mixes_the_alive_agents_q_of_the_buffers_actions():
+    batch = batch_with_variety(jax.random.key(39), grid=True)
+    y = jax.random.normal(jax.random.key(40), (B,))
+    loss, q_tot = qmix.loss(qmix_q, qmix_mix, {"agent": 1.0, "mixer": 2.0}, batch, y)
+    b_, y_ = host(batch), np.asarray(y)
+    index = np.asarray(discrete.to_index(batch.actions))
+    want = [
+        2.0 * sum(qmix_q_np(1.0, b_.obs[b, i])[index[b, i]] for i in np.flatnonzero(b_.alive[b]))
+        + b_.state[b].sum()
+        for b in range(B)
+    ]
+    close(q_tot, want)
+    close(loss, np.mean(b_.weights * (np.array(want) - y_) ** 2))

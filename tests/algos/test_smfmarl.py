@@ -1,4 +1,4 @@
-"""SMFMARL losses (SPEC §2.3): actor gradient structure, targets, fresh coalitions, K = 0."""
+"""SMFMARL (docs/model.md §2.3): actor gradient structure, targets, fresh coalitions, K = 0."""
 
 import dataclasses
 
@@ -7,36 +7,31 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxswarm import networks, shapley
-from jaxswarm.algos import SMFMARLConfig, TeamBatch, make_smfmarl
-from jaxswarm.algos.smfmarl import coalition_actor_values, team_mean
+from jaxswarm.algos import SMFMARLConfig, make_smfmarl, networks, shapley, smfmarl_team
+from jaxswarm.algos.common import team_mean
+from jaxswarm.algos.smfmarl_team import coalition_actor_values
+from tests.algos.conftest import (
+    CRITICS,
+    GAMMA,
+    OBS,
+    PLAIN,
+    STATE,
+    B,
+    K,
+    N,
+    assert_critic_fits_a_fixed_batch,
+    batch_with_variety,
+    close,
+    host,
+    make_batch,
+    mean_of,
+    random_actions,
+)
 
-N, OBS, STATE, B = 4, 6, 10, 8
-# one critic, no target smoothing, raw observations: targets a test can compute by hand
-PLAIN = dict(egocentric=False, num_critics=1, target_noise=0.0)
 SMALL = SMFMARLConfig(
     critic_view="team", actor_hidden=(16,), critic_hidden=(16,), head_width=8, embed_dim=4,
     gamma=0.99, **PLAIN,
 )  # fmt: skip
-
-
-def make_batch(key, terminated=0.0, reward=1.0):
-    keys = jax.random.split(key, 6)
-    alive = jnp.ones((B, N), bool).at[:, -1].set(False)
-    return TeamBatch(
-        obs=jax.random.normal(keys[0], (B, N, OBS)),
-        state=jax.random.normal(keys[1], (B, STATE)),
-        actions=jax.random.uniform(keys[2], (B, N, 2), minval=-1, maxval=1),
-        alive=alive,
-        reward=jnp.full(B, reward),
-        agent_reward=jnp.full((B, N), reward / N),
-        terminated=jnp.full(B, terminated),
-        next_obs=jax.random.normal(keys[3], (B, N, OBS)),
-        next_state=jax.random.normal(keys[4], (B, STATE)),
-        next_alive=alive,
-        done=jnp.full(B, terminated),
-        weights=jnp.ones(B),
-    )
 
 
 @pytest.fixture(
@@ -82,7 +77,7 @@ def test_target_bootstraps_on_truncation_not_on_termination(algo):
 def test_hand_computed_target_and_priorities():
     """K = 0: y = R + γ v̄(s′, m̄′, N′/N) and priority |y − v(s, m̄, N/N)|, m̄ the mean of the
     alive agents' member features φ(o_j, a_j) (the target actor's actions at s′)."""
-    from jaxswarm import networks
+    from jaxswarm.algos import networks
 
     config = dataclasses.replace(SMALL, num_coalitions=0, gamma=0.9)
     algo = make_smfmarl(config, OBS, STATE, N)
@@ -133,18 +128,6 @@ def test_updates_with_different_keys_draw_different_coalitions(algo):
     # sum_td's prediction telescopes to v(all) - v(empty), whatever the draw).
     assert float(m1["actor_loss"]) != float(m2["actor_loss"])
     assert float(m1["actor_loss"]) == float(m1_again["actor_loss"])
-
-
-def assert_critic_fits_a_fixed_batch(algo, state, seed: int) -> None:
-    """200 updates on one terminal batch cut the critic loss tenfold (algo built with
-    critic_lr 3e-3); shared by every algorithm's tests."""
-    update = jax.jit(algo.update)
-    batch = make_batch(jax.random.key(seed), terminated=1.0, reward=3.0)
-    first = None
-    for step in range(200):
-        state, metrics, _ = update(state, batch, jax.random.key(step))
-        first = float(metrics["critic_loss"]) if first is None else first
-    assert float(metrics["critic_loss"]) < 0.1 * first
 
 
 def test_critic_loss_decreases_on_a_fixed_batch(algo):
@@ -199,3 +182,83 @@ def test_coalition_value_is_the_critic_at_the_coalitions_mean_field():
     np.testing.assert_allclose(
         jnp.sum(credit), value(alive) - value(jnp.zeros(N, bool)), rtol=1e-4, atol=1e-6
     )
+
+
+# ----------------------------------------------------------- the losses, by hand
+class FieldStandIn:
+    """v(s, m, c) = p Σ s + Σ m + 3 c, the coalition's items its actions."""
+
+    def __init__(self, p):
+        self.p = p
+
+    def items(self, obs, actions):
+        return actions
+
+    def encode(self, state):
+        return self.p * jnp.sum(state, -1, keepdims=True)
+
+    def head(self, z, mean, frac):
+        return z[..., 0] + jnp.sum(mean, -1) + 3.0 * frac
+
+
+def v_np(p, state, members, actions):
+    return p * state.sum() + mean_of(actions, members).sum() + 3.0 * len(members) / N
+
+
+def coalition(masks, k, i):
+    return list(np.flatnonzero(masks[k, i]))
+
+
+@pytest.mark.parametrize("sum_td", [False, True])
+def test_smfmarl_team_targets_bootstrap_the_grand_coalition_or_the_summed_credits(sum_td):
+    batch = batch_with_variety(jax.random.key(21))
+    a_next = random_actions(22)
+    masks_next = shapley.sample_masks(jax.random.key(23), batch.next_alive, K) if sum_td else None
+    y = smfmarl_team.targets(FieldStandIn, CRITICS, a_next, masks_next, batch, GAMMA)
+    b_, a_ = host(batch), np.asarray(a_next)
+    for b in range(B):
+        live = list(np.flatnonzero(b_.next_alive[b]))
+        if sum_td:  # Σ_i Q^sh_i telescopes to v(all alive) − v(∅): p Σ s′ cancels
+            v_next = v_np(0.0, b_.next_state[b], live, a_[b])
+        else:
+            v_next = min(v_np(p, b_.next_state[b], live, a_[b]) for p in (1.0, 0.5))
+        close(y[b], b_.reward[b] + GAMMA * (1 - b_.terminated[b]) * v_next)
+
+
+def test_smfmarl_team_coalition_td_regresses_every_distinct_sampled_coalition_once():
+    batch = batch_with_variety(jax.random.key(24))
+    masks = shapley.sample_masks(jax.random.key(25), batch.alive, K)
+    y = jax.random.normal(jax.random.key(26), (B,))
+    loss, (z, v_all) = smfmarl_team.critic_loss(FieldStandIn, CRITICS, batch, y, masks, K, False)
+    b_, m_, y_ = host(batch), np.asarray(masks), np.asarray(y)
+    total = 0.0
+    for b in range(B):
+        alive = np.flatnonzero(b_.alive[b])
+        for p in (1.0, 0.5):
+            errors = [
+                (v_np(p, b_.state[b], coalition(m_[b], k, i), b_.actions[b]) - y_[b]) ** 2
+                for k in range(K)
+                for i in alive
+            ]
+            grand = v_np(p, b_.state[b], list(alive), b_.actions[b])
+            total += b_.weights[b] * (sum(errors) + K * (grand - y_[b]) ** 2) / (K * len(alive) + K)
+        close(v_all[b], v_np(1.0, b_.state[b], list(alive), b_.actions[b]))
+        close(z[b], b_.state[b].sum())
+    close(loss, total / B)
+
+
+def test_smfmarl_team_actor_objective_values_agent_i_joining_its_sampled_coalitions():
+    batch = batch_with_variety(jax.random.key(27))
+    masks = shapley.sample_masks(jax.random.key(28), batch.alive, K)
+    actions = random_actions(29)
+    critic = FieldStandIn(1.0)
+    z = critic.encode(batch.state)
+    obj = smfmarl_team.actor_objective(critic, z, batch, masks, actions)
+    b_, m_, a_ = host(batch), np.asarray(masks), np.asarray(actions)
+    values = [
+        v_np(1.0, b_.state[b], coalition(m_[b], k, i) + [i], a_[b])
+        for b in range(B)
+        for k in range(K)
+        for i in np.flatnonzero(b_.alive[b])
+    ]
+    close(obj, np.mean(values))

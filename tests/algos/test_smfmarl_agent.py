@@ -7,16 +7,23 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxswarm import networks, shapley
-from jaxswarm.algos import SMFMARLConfig, make_smfmarl
-from tests.algos.test_smfmarl import (
+from jaxswarm.algos import SMFMARLConfig, make_smfmarl, networks, shapley, smfmarl_agent
+from tests.algos.conftest import (
+    CRITICS,
+    GAMMA,
     OBS,
     PLAIN,
     STATE,
     B,
+    K,
     N,
     assert_critic_fits_a_fixed_batch,
+    batch_with_variety,
+    close,
+    host,
     make_batch,
+    mean_of,
+    random_actions,
 )
 
 SMALL = SMFMARLConfig(
@@ -163,3 +170,89 @@ def test_joining_critic_regresses_only_the_member_who_joins():
     _, metrics_all, _ = jax.jit(every.update)(state, batch, key)
     np.testing.assert_allclose(metrics_all["q_mean"], metrics["q_mean"], rtol=1e-6)
     assert abs(float(metrics_all["critic_loss"] - metrics["critic_loss"])) > 1e-4
+
+
+# ----------------------------------------------------------- the losses, by hand
+class MemberStandIn:
+    """q(o_j, a_j, m, c) = p (Σ o_j + 2 Σ a_j) + Σ m + 3 c."""
+
+    def __init__(self, p):
+        self.p = p
+
+    def members(self, obs, actions):
+        return self.p * (jnp.sum(obs, -1) + 2 * jnp.sum(actions, -1))[..., None]
+
+    def field_term(self, mean, frac):
+        return (jnp.sum(mean, -1) + 3.0 * frac)[..., None]
+
+    def q(self, p, f):
+        return (p + f)[..., 0]
+
+
+def q_member_np(p, o, a, members, actions):
+    return p * (o.sum() + 2 * a.sum()) + mean_of(actions, members).sum() + 3.0 * len(members) / N
+
+
+def before(u, alive, k, i):
+    """C_{k,i}: the alive agents before i in order k."""
+    return [j for j in range(N) if alive[j] and u[k, j] < u[k, i]]
+
+
+def test_smfmarl_agent_targets_bootstrap_each_agent_in_the_grand_coalition():
+    batch = batch_with_variety(jax.random.key(30))
+    a_next = random_actions(31)
+    y = smfmarl_agent.targets(MemberStandIn, CRITICS, a_next, batch, GAMMA)
+    b_, a_ = host(batch), np.asarray(a_next)
+    for b in range(B):
+        live = list(np.flatnonzero(b_.next_alive[b]))
+        for i in range(N):
+            q = min(q_member_np(p, b_.next_obs[b, i], a_[b, i], live, a_[b]) for p in (1.0, 0.5))
+            keep = (1 - b_.terminated[b]) * b_.next_alive[b, i]
+            close(y[b, i], b_.agent_reward[b, i] + GAMMA * keep * q)
+
+
+@pytest.mark.parametrize("members", ["joining", "all"])
+def test_smfmarl_agent_critic_loss_of_the_joining_member_or_of_every_member(members):
+    batch = batch_with_variety(jax.random.key(32))
+    u = smfmarl_agent.ranks(jax.random.key(33), batch.alive, K)
+    masks = smfmarl_agent.member_masks(u, batch.alive) if members == "all" else None
+    y = jax.random.normal(jax.random.key(34), (B, N))
+    loss, q_all = smfmarl_agent.critic_loss(MemberStandIn, CRITICS, batch, y, u, masks, members)
+    b_, u_, y_ = host(batch), np.asarray(u), np.asarray(y)
+    total = 0.0
+    for b in range(B):
+        alive = np.flatnonzero(b_.alive[b])
+        for p in (1.0, 0.5):
+            errors = []
+            for k in range(K):
+                for i in alive:
+                    plus = before(u_[b], b_.alive[b], k, i) + [i]
+                    regressed = plus if members == "all" else [i]
+                    for j in regressed:
+                        q = q_member_np(p, b_.obs[b, j], b_.actions[b, j], plus, b_.actions[b])
+                        errors.append((q - y_[b, j]) ** 2)
+            total += b_.weights[b] * np.mean(errors)
+        for j in range(N):
+            want = q_member_np(1.0, b_.obs[b, j], b_.actions[b, j], list(alive), b_.actions[b])
+            close(q_all[b, j], want)
+    close(loss, total / B)
+
+
+@pytest.mark.parametrize("member_weight", [0.0, 0.5])
+def test_smfmarl_agent_actor_objective_adds_the_weighted_effect_on_the_members(member_weight):
+    batch = batch_with_variety(jax.random.key(35))
+    u = smfmarl_agent.ranks(jax.random.key(36), batch.alive, K)
+    masks = smfmarl_agent.member_masks(u, batch.alive)
+    actions = random_actions(37)
+    obj = smfmarl_agent.actor_objective(MemberStandIn(1.0), batch, actions, u, masks, member_weight)
+    b_, u_, a_ = host(batch), np.asarray(u), np.asarray(actions)
+    values = []
+    for b in range(B):
+        for k in range(K):
+            for i in np.flatnonzero(b_.alive[b]):
+                plus = before(u_[b], b_.alive[b], k, i) + [i]
+                value = q_member_np(1.0, b_.obs[b, i], a_[b, i], plus, a_[b])
+                for j in plus[:-1]:
+                    value += member_weight * q_member_np(1.0, b_.obs[b, j], a_[b, j], plus, a_[b])
+                values.append(value)
+    close(obj, np.mean(values))

@@ -8,21 +8,26 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxswarm import networks, shapley
-from jaxswarm.algos import SQDDPGConfig, make_sqddpg
+from jaxswarm.algos import SQDDPGConfig, make_sqddpg, networks, shapley, sqddpg
 from jaxswarm.algos.sqddpg import coalition_joints, shapley_q
-from tests.algos.test_smfmarl import (
+from tests.algos.conftest import (
+    CRITICS,
+    GAMMA,
     OBS,
     PLAIN,
     STATE,
     B,
+    K,
     N,
     assert_critic_fits_a_fixed_batch,
+    batch_with_variety,
+    close,
+    host,
     make_batch,
+    random_actions,
 )
 from tests.helpers import numpy_dense, numpy_mlp
 
-K = 3
 SMALL = SQDDPGConfig(
     actor_hidden=(16,), critic_hidden=(16, 8), gamma=0.9, num_coalitions=K, **PLAIN
 )
@@ -134,3 +139,69 @@ def test_config_validation():
         SQDDPGConfig(num_coalitions=0)
     with pytest.raises(ValueError, match=r"sqddpg\.tau"):
         SQDDPGConfig(tau=0.0)
+
+
+# ----------------------------------------------------------- the losses, by hand
+class MarginalStandIn:
+    """Φ̂(s, a_C, i) = p Σ s + Σ of the coalition's (masked) joint action + i."""
+
+    def __init__(self, p):
+        self.p = p
+
+    def encode(self, state):
+        return self.p * jnp.sum(state, -1, keepdims=True)
+
+    def contribution(self, z, joint, agent):
+        index = jnp.sum(agent * jnp.arange(agent.shape[-1]), -1)
+        return z[..., 0] + jnp.sum(joint, (-2, -1)) + index
+
+
+def sqddpg_q_np(p, state, joint, alive, masks):
+    """Q^Φ_i f32[N] by hand for one transition: joint f32[N, N, 2] (agent i's joint action)."""
+    q = np.zeros(N)
+    for i in np.flatnonzero(alive):
+        phi = [
+            p * state.sum()
+            + sum(joint[i, j].sum() for j in range(N) if masks[k, i, j] or j == i)
+            + i
+            for k in range(masks.shape[0])
+        ]
+        q[i] = np.mean(phi)
+    return q
+
+
+def test_sqddpg_targets_and_critic_loss_of_the_teams_shapley_q():
+    batch = batch_with_variety(jax.random.key(14))
+    masks = shapley.sample_masks(jax.random.key(15), batch.alive, K)
+    masks_next = shapley.sample_masks(jax.random.key(16), batch.next_alive, K)
+    a_next = random_actions(17)
+    y = sqddpg.targets(MarginalStandIn, CRITICS, a_next, masks_next, batch, GAMMA)
+    loss, pred = sqddpg.critic_loss(MarginalStandIn, CRITICS, batch, y, masks)
+    b_, a_, y_ = host(batch), np.asarray(a_next), np.asarray(y)
+    m_, mn_ = np.asarray(masks), np.asarray(masks_next)
+    total = 0.0
+    for b in range(B):
+        team = lambda p, s, a, alive, m: sqddpg_q_np(
+            p, s, np.broadcast_to(a, (N, N, 2)), alive, m
+        ).sum()
+        q_next = min(team(p, b_.next_state[b], a_[b], b_.next_alive[b], mn_[b]) for p in (1.0, 0.5))
+        close(y[b], b_.reward[b] + GAMMA * (1 - b_.terminated[b]) * q_next)
+        qs = [team(p, b_.state[b], b_.actions[b], b_.alive[b], m_[b]) for p in (1.0, 0.5)]
+        total += b_.weights[b] * sum((q - y_[b]) ** 2 for q in qs)
+        close(pred[b], qs[0])
+    close(loss, total / B)
+
+
+def test_sqddpg_actor_objective_values_agent_is_own_joint_action():
+    batch = batch_with_variety(jax.random.key(18))
+    masks = shapley.sample_masks(jax.random.key(19), batch.alive, K)
+    actions = random_actions(20)
+    obj = sqddpg.actor_objective(MarginalStandIn(1.0), batch, actions, masks)
+    b_, a_ = host(batch), np.asarray(actions)
+    values = []
+    for b in range(B):
+        joints = np.broadcast_to(b_.actions[b], (N, N, 2)).copy()
+        joints[np.arange(N), np.arange(N)] = a_[b]
+        q = sqddpg_q_np(1.0, b_.state[b], joints, b_.alive[b], np.asarray(masks)[b])
+        values += list(q[b_.alive[b]])
+    close(obj, np.mean(values))

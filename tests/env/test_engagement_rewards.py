@@ -16,6 +16,7 @@ NO_ACTION = jnp.zeros((2, 2))
 
 def run(state, env=ENV, step=STEP, **overrides):
     actions = jnp.zeros((env.n_agents, 2))
+    overrides = {"advantage_range": 0.0, **overrides}  # eq. 18 as the paper writes it
     return step(KEY, state, actions, quiet_params(**overrides))
 
 
@@ -55,7 +56,7 @@ def test_miss_beyond_catch_range_has_negative_advantage():
     # 0.5 · (100 - 150)/100 / 5 = -0.05 (the paper's factor goes negative beyond D_catch).
     np.testing.assert_allclose(reward[0], -0.05, atol=1e-5)
     assert int(jnp.sum(info["locks"])) == 0
-    # advantage_range (a training option) replaces D_catch in the last factor:
+    # advantage_range (400 by default) replaces D_catch in the last factor:
     # 0.5 · (400 - 150)/400 / 5 = 0.0625
     _, _, reward, _, _ = run(tail_chase(150.0), catch_threshold=ALWAYS, advantage_range=400.0)
     np.testing.assert_allclose(reward[0], 0.0625, atol=1e-5)

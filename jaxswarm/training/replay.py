@@ -1,8 +1,8 @@
 """The replay buffer: flashbax item buffers, uniform or prioritised, behind one small interface.
 
 This is the only module that imports flashbax. Items are whatever pytree the trainer stores
-(jaxswarm stores compact joint env states, see `jaxswarm.train`); a sample carries importance
-weights (all one for the uniform buffer) and the indices to reprioritise.
+(jaxswarm stores compact joint env states, see `jaxswarm.training.train`); a sample carries
+importance weights (all one for the uniform buffer) and the indices to reprioritise.
 """
 
 from __future__ import annotations

@@ -1,10 +1,11 @@
-"""Checkpoints of a training run (orbax): the whole train state, and the policy on its own.
+"""Checkpoints of a training run (orbax): the whole run state, and the policy on its own.
 
-This is the only module that imports orbax. A run directory holds `checkpoints/<step>/` with
-two items: "state" (every array of the `TrainState`: parameters, optimiser, replay buffer,
-opponent pool, env states, keys, counters, kept candidates, so a resumed run continues exactly)
-and "policy" (the run's output policy parameters, `jaxswarm.selection`; all that
-`jaxswarm.load_policy` reads).
+This is the only module that imports orbax. A run directory's `checkpoints/<step>/` holds two
+items: "state" (every array of the run: the `TrainState`'s parameters, optimiser, replay
+buffer, opponent pool, env states, keys and counters, and the kept candidates, so a resumed run
+continues exactly) and "policy" (the run's output policy parameters,
+`jaxswarm.training.selection`; all that `jaxswarm.load_policy` reads). `RunDir.checkpointer`
+makes the `Checkpointer` of a run directory.
 """
 
 from __future__ import annotations
@@ -52,12 +53,12 @@ def _abstract(tree: Any) -> Any:
 
 
 class Checkpointer:
-    """Saves and restores (state, policy) pairs under `run_dir/checkpoints`, keeping the last
-    `keep`. Saving is asynchronous (`wait` blocks until the files are written; the runner
-    waits before its next chunk), and a checkpoint only becomes visible once complete."""
+    """Saves and restores (state, policy) pairs in the folder `path`, keeping the last `keep`.
+    Saving is asynchronous (`wait` blocks until the files are written; the runner waits before
+    its next chunk), and a checkpoint only becomes visible once complete."""
 
-    def __init__(self, run_dir: str, keep: int = 1):
-        path = os.path.abspath(os.path.join(run_dir, "checkpoints"))
+    def __init__(self, path: str, keep: int = 1):
+        path = os.path.abspath(path)
         options = ocp.CheckpointManagerOptions(max_to_keep=keep, create=True)
         handlers = {item: ocp.StandardCheckpointHandler() for item in ITEMS}
         self.manager = ocp.CheckpointManager(path, options=options, item_handlers=handlers)
@@ -140,63 +141,3 @@ def _differences(stored: dict[str, str], expected: dict[str, str], item: str) ->
 def _first_line(err: Exception) -> str:
     text = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
     return text if len(text) <= 200 else text[:197] + "..."
-
-
-def _run_trainer(run_dir: str, seed_index: int):
-    """(config, trainer) of a training run directory, with `seed_index` checked."""
-    import json
-
-    from jaxswarm.config import config_from_dict
-    from jaxswarm.train import make_train
-
-    config_path = os.path.join(run_dir, "config.json")
-    if not os.path.exists(config_path):
-        raise FileNotFoundError(f"{run_dir} is not a training run (no config.json)")
-    with open(config_path) as f:
-        config = config_from_dict(json.load(f))
-    if not 0 <= seed_index < config.num_seeds:
-        raise ValueError(f"seed_index must be in [0, {config.num_seeds}), got {seed_index}")
-    return config, make_train(config)
-
-
-def _restore_item(run_dir: str, item: str, like: Any) -> Any:
-    ckpt = Checkpointer(run_dir)
-    try:
-        if item == "policy":
-            return ckpt.restore_policy(like)
-        return ckpt.restore(like)[1]
-    finally:
-        ckpt.close()
-
-
-def load_policy(run_dir: str, seed_index: int = 0):
-    """(policy_fn, params) of the last checkpoint of a training run directory.
-
-    policy_fn(params, obs f32[n_team, obs_dim], key) -> actions f32[n_team, 2], the greedy
-    policy, in the same form as the reference policies of `jaxswarm.policies`. A run over
-    several seeds holds one policy per seed: `seed_index` picks one.
-    """
-    config, trainer = _run_trainer(run_dir, seed_index)
-    return trainer.algo.policy, _output_policy(run_dir, config, trainer, seed_index)
-
-
-def _output_policy(run_dir: str, config, trainer, seed_index: int) -> Any:
-    like = jax.eval_shape(
-        lambda: jax.vmap(lambda k: trainer.algo.policy_params(trainer.algo.init(k)))(
-            jax.random.split(jax.random.key(0), config.num_seeds)
-        )
-    )
-    params = _restore_item(run_dir, "policy", like)
-    return jax.tree.map(lambda x: x[seed_index], params)
-
-
-def load_learner(run_dir: str, seed_index: int = 0):
-    """(trainer, algo_state, policy_params) of one seed of a run directory: the learner's
-    whole algorithm state (critics included) at the last checkpoint, e.g. for
-    `jaxswarm.credit`, and the run's output policy as `load_policy` reads it. Reads the whole
-    train state, replay buffer included."""
-    config, trainer = _run_trainer(run_dir, seed_index)
-    keys = jax.random.split(jax.random.key(0), config.num_seeds)
-    state = _restore_item(run_dir, "state", jax.eval_shape(jax.vmap(trainer.init), keys))
-    policy = _output_policy(run_dir, config, trainer, seed_index)
-    return trainer, jax.tree.map(lambda x: x[seed_index], state.algo), policy

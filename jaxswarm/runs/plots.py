@@ -1,14 +1,16 @@
-"""Training curves from a run's metrics.jsonl (matplotlib, no display needed)."""
+"""Training curves from a run's metrics (matplotlib, no display needed)."""
 
 from __future__ import annotations
 
-import json
 from collections import defaultdict
 
+from jaxswarm.algos.base import CRITIC_LOSS
 
-def plot_curves(metrics_path: str, out_path: str) -> None:
+
+def plot_curves(records: list[dict], out_path: str) -> None:
     """Win rates against the frozen opponent, `pursuit` and `random`, the learner's reward and
-    the critic loss over env steps, one line per seed."""
+    the critic loss over env steps, one line per seed, from metrics.jsonl's records
+    (`RunDir.read_metrics`)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -16,17 +18,15 @@ def plot_curves(metrics_path: str, out_path: str) -> None:
     from matplotlib.ticker import EngFormatter
 
     runs = defaultdict(list)
-    with open(metrics_path) as f:
-        for line in f:
-            record = json.loads(line)
-            runs[record["seed"]].append(record)
+    for record in records:
+        runs[record["seed"]].append(record)
     panels = [
         (
             "win rate (greedy, both sides)",
             ["eval_opponent_win_rate", "eval_pursuit_win_rate", "eval_random_win_rate"],
         ),
         ("learner reward per step (team sum)", ["learner_reward"]),
-        ("critic loss", ["critic_loss"]),
+        ("critic loss", [CRITIC_LOSS]),
     ]
     fig, axes = plt.subplots(1, len(panels), figsize=(5 * len(panels), 3.6))
     for ax, (title, keys) in zip(axes, panels):

@@ -1,7 +1,7 @@
-"""Self-play training: collection and learning as one compiled program (SPEC §2.4).
+"""Self-play training: collection and learning as one compiled program (docs/model.md §2.4).
 
 `make_train(config)` returns a `Trainer` of pure functions over one `TrainState` pytree
-(algorithm state, opponent pool, replay buffer, env states, key, counters, kept candidates):
+(algorithm state, opponent pool, replay buffer, env states, key, counters):
 
     trainer = make_train(TrainConfig())
     state = trainer.init(jax.random.key(0))
@@ -9,15 +9,15 @@
     final, history = jax.jit(trainer.train)(jax.random.key(0))  # the whole run, one program
     finals = jax.jit(jax.vmap(trainer.train))(jax.random.split(key, 4))  # over seeds
 
-These are the compiled core; `jaxswarm.run` adds evaluation, selection of the output policy,
-checkpoints and metrics around them, as `jaxswarm train` runs them.
+These are the compiled core; `jaxswarm.run` adds evaluation, the selection of the output
+policy, checkpoints and metrics around them, as `jaxswarm train` runs them.
 
 One iteration collects `rollout_len` steps of `num_envs` envs (a `lax.scan`), then learns as
 the algorithm's data path says: off policy, it adds them to the buffer and runs
 `updates_per_rollout` updates (a `lax.scan`) on sampled batches; on policy, it runs one
 update on the learner's trajectories just collected (`updates` counts these calls). In half
 the envs the learner plays red, in the other half blue; the opposing camp acts with a frozen
-snapshot of the learner's policy (`jaxswarm.opponents`). Both camps explore as the
+snapshot of the learner's policy (`jaxswarm.training.opponents`). Both camps explore as the
 algorithm's `act` does.
 
 Replay stores one joint item per env step: the compact env state before and after the step, all
@@ -36,11 +36,11 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from jaxswarm import opponents, selection
 from jaxswarm.algos import Algorithm, TeamBatch
-from jaxswarm.config import PER_ALPHA, PER_BETA, TrainConfig
 from jaxswarm.env import GLOBAL_DIM, EnvParams, EnvState, PursuitEvasion, VecEnv
-from jaxswarm.replay import Replay, make_replay
+from jaxswarm.training import opponents
+from jaxswarm.training.config import PER_ALPHA, PER_BETA, TrainConfig
+from jaxswarm.training.replay import Replay, make_replay
 
 
 class Item(NamedTuple):
@@ -63,7 +63,6 @@ class TrainState:
     key: chex.PRNGKey
     env_steps: chex.Array  # i32[]
     updates: chex.Array  # i32[]
-    candidates: selection.Candidates  # the best-evaluated chunks' policies (jaxswarm.run)
 
 
 class Trainer(NamedTuple):
@@ -207,7 +206,7 @@ def make_learn(
 ):
     """learn(algo_state, buffer, key, progress, ready) -> (algo_state, buffer, metrics):
     `updates_per_rollout` updates on batches from both camps' frames when `ready`, else
-    nothing (zero metrics). `constrain` places each batch (`jaxswarm.sharding`)."""
+    nothing (zero metrics). `constrain` places each batch (`jaxswarm.training.sharding`)."""
     half_batch = config.replay.batch_size // 2
     scale = config.env.reward_scale
     observe = jax.vmap(env.observe, in_axes=(0, None))
@@ -290,24 +289,9 @@ def make_buffer(config: TrainConfig) -> Replay:
     )
 
 
-def make_train(
-    config: TrainConfig, constrain: Callable[[TeamBatch], TeamBatch] = lambda batch: batch
-) -> Trainer:
-    """Builds the pure functions of a run; shapes come from `config` (static). `constrain`
-    places each sampled batch: `jaxswarm.sharding.batch_constraint` splits it over devices."""
-    n = config.env.team_size
-    env = PursuitEvasion(n, n, config.env.n_obs, config.env.n_obs_allies)
-    params = env_params(config, env)
-    train_params = params.replace(spawn_scatter=config.selfplay.exploring_starts)
-    algo = config.algo_config.build(env.obs_dim, env.n_agents * GLOBAL_DIM, n)
-    replay = make_buffer(config)
-    venv, collect = make_collect(config, env, train_params, algo)
-    if algo.on_policy:
-        learn_on_policy = make_learn_on_policy(config, env, params, algo)
-    else:
-        learn = make_learn(config, env, params, algo, replay, constrain)
-    total_steps = config.num_chunks * config.steps_per_chunk
-    slots = max(config.select.candidates, 1)
+def make_init(config: TrainConfig, env, venv, train_params, algo: Algorithm, replay: Replay):
+    """init(key) -> TrainState: the algorithm's initial state, a pool of copies of its
+    policy, an empty buffer (none on policy) and fresh envs."""
 
     def init(key: chex.PRNGKey) -> TrainState:
         key_algo, key_env, key_run = jax.random.split(key, 3)
@@ -328,8 +312,42 @@ def make_train(
             key=key_run,
             env_steps=zero,
             updates=zero,
-            candidates=selection.init(policy, slots),
         )
+
+    return init
+
+
+def summarise(metrics: dict[str, chex.Array]) -> dict[str, chex.Array]:
+    """A chunk's metrics from its iterations' (leading axis): episodes, wins and losses
+    summed; the learner's reward and the learning fraction averaged over every iteration; the
+    algorithm's own metrics averaged over the iterations that learnt."""
+    totals = {k: jnp.sum(metrics[k]) for k in ("episodes", "wins", "losses")}
+    collected = ("learner_reward", "learning")
+    means = {k: jnp.mean(metrics[k]) for k in collected}
+    learning = jnp.maximum(jnp.sum(metrics["learning"]), 1.0)
+    for k in sorted(set(metrics) - set(totals) - set(collected)):
+        means[k] = jnp.sum(metrics[k]) / learning
+    return dict(totals, **means)
+
+
+def make_train(
+    config: TrainConfig, constrain: Callable[[TeamBatch], TeamBatch] = lambda batch: batch
+) -> Trainer:
+    """Builds the pure functions of a run; shapes come from `config` (static). `constrain`
+    places each sampled batch: `sharding.batch_constraint` splits it over devices."""
+    n = config.env.team_size
+    env = PursuitEvasion(n, n, config.env.n_obs, config.env.n_obs_allies)
+    params = env_params(config, env)
+    train_params = params.replace(spawn_scatter=config.selfplay.exploring_starts)
+    algo = config.algo_config.build(env.obs_dim, env.n_agents * GLOBAL_DIM, n)
+    replay = make_buffer(config)
+    venv, collect = make_collect(config, env, train_params, algo)
+    if algo.on_policy:
+        learn_on_policy = make_learn_on_policy(config, env, params, algo)
+    else:
+        learn = make_learn(config, env, params, algo, replay, constrain)
+    total_steps = config.num_chunks * config.steps_per_chunk
+    init = make_init(config, env, venv, train_params, algo, replay)
 
     def iteration(ts: TrainState, _):
         key, key_roll, key_learn = jax.random.split(ts.key, 3)
@@ -370,13 +388,7 @@ def make_train(
 
     def chunk(ts: TrainState) -> tuple[TrainState, dict[str, chex.Array]]:
         ts, metrics = jax.lax.scan(iteration, ts, None, config.iterations_per_chunk)
-        totals = {k: jnp.sum(metrics[k]) for k in ("episodes", "wins", "losses")}
-        collected = ("learner_reward", "learning")  # averaged over every iteration
-        means = {k: jnp.mean(metrics[k]) for k in collected}
-        learning = jnp.maximum(jnp.sum(metrics["learning"]), 1.0)
-        for k in sorted(set(metrics) - set(totals) - set(collected)):  # the algorithm's own
-            means[k] = jnp.sum(metrics[k]) / learning  # over the iterations that learnt
-        return ts, dict(totals, **means, env_steps=ts.env_steps, updates=ts.updates)
+        return ts, dict(summarise(metrics), env_steps=ts.env_steps, updates=ts.updates)
 
     def train(key: chex.PRNGKey):
         return jax.lax.scan(lambda s, _: chunk(s), init(key), None, config.num_chunks)

@@ -1,7 +1,7 @@
 """A training run's configuration: one frozen dataclass per concern, nested in `TrainConfig`.
 
 `TrainConfig()` is what `jaxswarm train` runs: the settings under which SMFMARL learns the
-15v15 game by self-play (docs/design.md, "Defaults"). `jaxswarm.presets` holds the paper's
+15v15 game by self-play (docs/design.md, "Defaults"). `jaxswarm.training.presets` holds the paper's
 own settings. The CLI is generated from these dataclasses (tyro): a field `x` of a section `s`
 is the flag `--s.x`, e.g. `--replay.batch-size 64` or `--smfmarl.num-coalitions 5`.
 
@@ -29,6 +29,7 @@ from jaxswarm.algos import (
     SQDDPGConfig,
 )
 from jaxswarm.algos.base import AlgorithmConfig, check_config
+from jaxswarm.env import N_OBS, N_OBS_ALLIES, TEAM_SIZE, EnvParams
 
 SELECTION_RIVALS = ("random", "pursuit")  # the reference policies a policy is selected on
 SELECTION_SCORES = ("min_win_rate", "mean_win_rate")
@@ -37,26 +38,27 @@ PER_ALPHA, PER_BETA = 0.6, 0.4  # prioritised replay: priority exponent, initial
 
 @dataclasses.dataclass(frozen=True)
 class EnvConfig:
-    """The game and the training reward.
+    """The game and the training reward. The defaults are the env's own (`jaxswarm.env`:
+    `TEAM_SIZE`, `N_OBS`, `N_OBS_ALLIES` and `EnvParams`), whose other constants a run keeps.
 
     Attributes:
-        team_size: UAVs a side (the env's other constants stay at EnvParams' defaults).
-        max_steps: decision steps per episode.
+        team_size: UAVs a side.
+        max_steps: decision steps per episode (EnvParams.max_steps).
         n_obs: nearest enemies in an observation.
         n_obs_allies: nearest allies in an observation.
         advantage_weight: weight of eq. 18's advantage term in the reward (EnvParams).
         advantage_range: R > 0 puts R in place of D_catch in eq. 18's last factor
             (D_catch - dr) / D_catch, so that the term is positive within radar range; 0 keeps
-            it as written (docs/design.md). Win / loss / draw do not depend on it.
+            it as written (EnvParams; docs/design.md). Win / loss / draw do not depend on it.
         reward_scale: multiplies the team reward (sum over a camp's agents) before learning.
     """
 
-    team_size: int = 15
-    max_steps: int = 100
-    n_obs: int = 5
-    n_obs_allies: int = 4
-    advantage_weight: float = 1.0
-    advantage_range: float = 400.0
+    team_size: int = TEAM_SIZE
+    max_steps: int = EnvParams.max_steps
+    n_obs: int = N_OBS
+    n_obs_allies: int = N_OBS_ALLIES
+    advantage_weight: float = EnvParams.advantage_weight
+    advantage_range: float = EnvParams.advantage_range
     reward_scale: float = 0.1
 
     def __post_init__(self):
@@ -115,7 +117,7 @@ class ReplayConfig:
         buffer_size: capacity in team transitions.
         batch_size: team transitions per update (even: each sampled env step gives two).
         updates_per_rollout: gradient updates after each collection phase.
-        prioritised: prioritised replay (alpha 0.6, beta annealed from 0.4 to 1, SPEC §2.4).
+        prioritised: prioritised replay (α 0.6, β annealed from 0.4 to 1: docs/model.md §2.4).
     """
 
     buffer_size: int = 500_000
@@ -227,7 +229,7 @@ class TrainConfig:
         resume: continue the run in `out` from its last checkpoint.
         devices: devices the run is spread over (0: every device there): whole seeds a
             device when they divide num_seeds, else data parallel over envs, replay items and
-            each batch (`jaxswarm.sharding`); a run may resume on another count.
+            each batch (`jaxswarm.training.sharding`); a run may resume on another count.
         env, collect, replay, selfplay, select: the run's sections (below).
         smfmarl, mfac, maddpg, sqddpg, qmix, mfq, coma, mappo: the algorithms' sections, one
             each: the registry (ALGORITHMS).
@@ -273,16 +275,18 @@ class TrainConfig:
                     "replay.buffer_size must hold one collection phase, 2 * collect.num_envs "
                     f"* collect.rollout_len = {2 * self.steps_per_iteration} team transitions",
                 ),
-                (
-                    getattr(getattr(self, self.algo, None), "num_minibatches", 1)
-                    <= self.steps_per_iteration,
-                    f"{self.algo}.num_minibatches must be <= the env steps of one collection "
-                    f"phase, collect.num_envs * collect.rollout_len = {self.steps_per_iteration}",
-                ),
+            ],
+        )
+        algo = self.algo_config
+        check_config(algo, self.algo, algo.run_checks(self.steps_per_iteration))
+        check_config(
+            self,
+            "",
+            [
                 (
                     half % self.selfplay.pool == 0,
                     f"selfplay.pool must divide collect.num_envs / 2 = {half}",
-                ),
+                )
             ],
         )
 

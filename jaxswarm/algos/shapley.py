@@ -1,4 +1,4 @@
-"""Shapley credit over mean-field coalitions (SPEC §2.1, eq. 6, 13, 14).
+"""Shapley credit over mean-field coalitions (docs/model.md §2.1, eq. 6, 13, 14).
 
 A coalition sample is one random order of a camp's alive agents. Agent i's coalition C_{k,i} in
 sample k is the set of agents before it, so its size is uniform on {0, ..., N_alive - 1} and the
@@ -9,7 +9,7 @@ of its members' actions and its size (eq. 13).
 Example::
 
     import jax, jax.numpy as jnp
-    from jaxswarm import shapley
+    from jaxswarm.algos import shapley
     alive = jnp.array([True, True, False, True])
     actions = jax.random.uniform(jax.random.key(1), (4, 2), minval=-1, maxval=1)
     masks = shapley.coalition_masks(jax.random.key(0), alive, 8)   # bool[8, 4, 4]
@@ -33,6 +33,7 @@ __all__ = [
     "masks_from_ranks",
     "coalition_masks",
     "grand_coalition_masks",
+    "sample_masks",
     "coalition_means",
     "coalition_sums",
     "shapley_mean_field_q",
@@ -72,6 +73,16 @@ def grand_coalition_masks(alive: chex.Array) -> chex.Array:
     """bool[1, N, N]: every other alive agent (the coalition of plain mean field, K = 0)."""
     n = alive.shape[-1]
     return (alive[None, :] & ~jnp.eye(n, dtype=bool))[None]
+
+
+def sample_masks(key: chex.PRNGKey, alive: chex.Array, num_samples: int) -> chex.Array:
+    """Fresh coalitions of a batch of transitions (alive bool[B, N]): bool[B, K, N, N], one
+    key a transition (`coalition_masks`); with K = 0, bool[B, 1, N, N] of
+    `grand_coalition_masks`."""
+    if num_samples == 0:
+        return jax.vmap(grand_coalition_masks)(alive)
+    keys = jax.random.split(key, alive.shape[0])
+    return jax.vmap(coalition_masks, in_axes=(0, 0, None))(keys, alive, num_samples)
 
 
 def coalition_means(

@@ -23,13 +23,13 @@ from __future__ import annotations
 import csv
 import dataclasses
 import io
-import json
 import os
 from typing import Any
 
 import tyro
 
-from jaxswarm.policies import REFERENCE_POLICIES
+from jaxswarm.evaluation.policies import REFERENCE_POLICIES
+from jaxswarm.runs.rundir import RunDir
 
 GAME = ("team_size", "n_obs", "n_obs_allies", "max_steps")  # EnvConfig fields a game is
 
@@ -62,7 +62,7 @@ class TournamentConfig:
         if len(self.runs) + len(self.references) < 2:
             raise ValueError("a tournament needs two entrants: add a run or a reference policy")
         for run in self.runs:
-            if not os.path.exists(os.path.join(run, "config.json")):
+            if not RunDir(run).is_run():
                 raise ValueError(f"{run} is not a training run (no config.json)")
 
 
@@ -80,14 +80,10 @@ def entrant_names(runs: tuple[str, ...]) -> list[str]:
 def load_game(runs: tuple[str, ...]) -> tuple[Any, Any, list]:
     """(env, env params, configs) of the game the runs play; ValueError naming the first run
     whose game differs from the first run's."""
-    from jaxswarm.config import config_from_dict
     from jaxswarm.env import PursuitEvasion
-    from jaxswarm.train import env_params
+    from jaxswarm.training.train import env_params
 
-    configs = []
-    for run in runs:
-        with open(os.path.join(run, "config.json")) as f:
-            configs.append(config_from_dict(json.load(f)))
+    configs = [RunDir(run).read_config() for run in runs]
     first = configs[0].env
     for run, config in zip(runs[1:], configs[1:]):
         for field in GAME:
@@ -103,7 +99,7 @@ def load_game(runs: tuple[str, ...]) -> tuple[Any, Any, list]:
 def load_entrants(cfg: TournamentConfig) -> tuple[Any, Any, dict]:
     """(env, env params, {name: (policy_fn, params)}) of the runs and the reference policies;
     ValueError naming the first run whose game differs from the first run's."""
-    from jaxswarm.checkpoint import load_policy
+    from jaxswarm.runs.load import load_policy
 
     env, params, configs = load_game(cfg.runs)
     entrants = {}
@@ -119,7 +115,7 @@ def load_entrants(cfg: TournamentConfig) -> tuple[Any, Any, dict]:
 
 def results_table(counts: dict, names: list[str], episodes: int) -> list[dict]:
     """One row per ordered pairing (a, b), a != b, from a's side, with the Wilson interval."""
-    from jaxswarm.evaluate import wilson_interval
+    from jaxswarm.evaluation.evaluate import wilson_interval
 
     both = {}  # (a, b) -> a's (wins, losses), for both orders of each pairing
     for (a, b), c in counts.items():
@@ -214,8 +210,8 @@ def tournament(cfg: TournamentConfig) -> list[dict]:
     """Plays the tournament of `cfg`, writes its files and returns its rows."""
     import jax
 
-    from jaxswarm.evaluate import round_robin
-    from jaxswarm.runner import write_json, write_text
+    from jaxswarm.evaluation.evaluate import round_robin
+    from jaxswarm.runs.rundir import write_json, write_text
 
     env, params, entrants = load_entrants(cfg)
     names = list(entrants)

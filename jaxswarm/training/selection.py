@@ -19,10 +19,10 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from jaxswarm.config import SELECTION_RIVALS
 from jaxswarm.env import EnvParams, PursuitEvasion
-from jaxswarm.evaluate import matches
-from jaxswarm.policies import REFERENCE_POLICIES
+from jaxswarm.evaluation.evaluate import matches
+from jaxswarm.evaluation.policies import REFERENCE_POLICIES
+from jaxswarm.training.config import SELECTION_RIVALS
 
 EMPTY = -1.0  # the score of an empty slot
 

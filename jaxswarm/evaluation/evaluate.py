@@ -1,4 +1,5 @@
-"""Head-to-head evaluation: win / loss / draw counts from vmapped batches of episodes (SPEC §3).
+"""Head-to-head evaluation: win / loss / draw counts from vmapped batches of episodes
+(docs/model.md §3).
 
 Every match is played with both side assignments: half the episodes with the first policy as
 red, half as blue. Draws count as not won.
@@ -14,8 +15,8 @@ import jax
 import jax.numpy as jnp
 
 from jaxswarm.env import EnvParams, PursuitEvasion
-from jaxswarm.policies import REFERENCE_POLICIES, Policy
-from jaxswarm.rollout import play_episodes
+from jaxswarm.evaluation.policies import REFERENCE_POLICIES, Policy
+from jaxswarm.evaluation.rollout import play_episodes
 
 PolicyPair = tuple[Policy, Any]
 

@@ -1,4 +1,4 @@
-"""The self-play opponent pool as pure functions (SPEC §2.4).
+"""The self-play opponent pool as pure functions (docs/model.md §2.4).
 
 A pool holds `size` frozen snapshots of the learner's policy parameters, stacked on a leading
 axis. Every `interval` env steps the latest learner policy replaces a snapshot: with one

@@ -8,12 +8,12 @@ estimated here with many more orders than training draws (`shapley.sampled_shapl
 an episode this shows which UAVs the critic holds responsible for the camp's value, step by
 step: the attribution the paper's method computes and never shows.
 
-    from jaxswarm import credit
+    from jaxswarm.analysis import credit
     view = credit.run_credit("runs/smfmarl", opponent="pursuit")
     credit.plot_credit(view, "credit.png")
 
 The critic is the learner's at the run's last checkpoint; the actions are those the run's
-output policy plays in the episode (`checkpoint.load_learner` reads both).
+output policy plays in the episode (`jaxswarm.load_learner` reads both).
 """
 
 from __future__ import annotations
@@ -24,8 +24,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxswarm import shapley
-from jaxswarm.rollout import play_episode
+from jaxswarm.algos import shapley
+from jaxswarm.evaluation.rollout import play_episode
 
 
 class CreditView(NamedTuple):
@@ -110,8 +110,8 @@ def run_credit(
     """
     import os
 
-    from jaxswarm.checkpoint import load_learner, load_policy
-    from jaxswarm.policies import REFERENCE_POLICIES
+    from jaxswarm.evaluation.policies import REFERENCE_POLICIES
+    from jaxswarm.runs.load import load_learner, load_policy
 
     trainer, algo_state, policy_params = load_learner(run_dir, seed_index)
     if trainer.algo.coalition_value is None:

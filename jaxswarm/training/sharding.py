@@ -13,8 +13,8 @@ What is split over the D devices (`split`):
   `1 / D` of the replay buffer's items; each update's batch is split over the devices, every
   device computes the gradients of its part and the partitioner averages them (an
   all-reduce) before the one optimiser step. Parameters, optimiser states, the opponent
-  pool and the kept candidates are replicated. Evaluation plays the same episodes on every
-  device.
+  pool and the kept candidates are replicated (`replicated`). Evaluation plays the same
+  episodes on every device.
 
 With one device (a CPU, one GPU) there is no mesh and the programs are the plain ones.
 
@@ -36,7 +36,7 @@ from jax.experimental import multihost_utils
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
-from jaxswarm.config import TrainConfig
+from jaxswarm.training.config import TrainConfig
 
 AXIS = "data"
 
@@ -150,19 +150,26 @@ def check_divides(config: TrainConfig, mesh: Mesh, on_policy: bool) -> None:
             )
 
 
+def replicated(tree: Any, mesh: Mesh, shard: str) -> Any:
+    """NamedShardings for a tree of per-seed values (leading seed axis) that a data-parallel
+    run keeps on every device: split over seeds when `shard` is "seeds", else replicated."""
+    spec = P(AXIS) if shard == "seeds" else P()
+    return jax.tree.map(lambda _: NamedSharding(mesh, spec), tree)
+
+
 def state_shardings(state: Any, mesh: Mesh, shard: str) -> Any:
     """NamedShardings for a `TrainState` vmapped over seeds (`state` may hold arrays or
     `jax.ShapeDtypeStruct`s), split over seeds or envs as `shard` says (`split`)."""
     on = lambda spec: lambda _: NamedSharding(mesh, spec)
     if shard == "seeds":
-        return jax.tree.map(on(P(AXIS)), state)
-    replicated = jax.tree.map(on(P()), state)
+        return replicated(state, mesh, shard)
+    everywhere = replicated(state, mesh, shard)
     envs = lambda tree: jax.tree.map(on(P(None, AXIS)), tree)  # [seeds, envs, ...]
-    buffer = replicated.buffer
+    buffer = everywhere.buffer
     if hasattr(state.buffer, "experience"):  # flashbax's items: [seeds, 1, capacity, ...]
         items = jax.tree.map(on(P(None, None, AXIS)), state.buffer.experience)
         buffer = buffer.replace(experience=items)
-    return replicated.replace(env_state=envs(state.env_state), obs=envs(state.obs), buffer=buffer)
+    return everywhere.replace(env_state=envs(state.env_state), obs=envs(state.obs), buffer=buffer)
 
 
 def batch_constraint(mesh: Mesh | None, shard: str | None):

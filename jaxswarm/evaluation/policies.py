@@ -1,4 +1,4 @@
-"""Reference policies: fixed yardsticks that learning is measured against (SPEC §1.7).
+"""Reference policies: fixed yardsticks that learning is measured against (docs/model.md §1.7).
 
 A policy is a pure function ``policy(params, obs, key) -> actions f32[n_team, 2]`` over one
 camp's observations f32[n_team, obs_dim] (each agent's own team frame). Reference policies

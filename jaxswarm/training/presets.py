@@ -2,10 +2,10 @@
 
 - "default": `TrainConfig()`, the settings under which SMFMARL learns the 15v15 game by
   self-play (docs/design.md, "Defaults"; what `jaxswarm train` runs without `--preset`).
-- "paper": SPEC §2.4 as the paper gives it: the team-view Shapley critic with K = 5, 2 updates
-  of 256 team transitions per 512 env steps, 256-256 networks on raw observations, one critic,
-  γ = 0.99, eq. 18 as written, a single frozen opponent, every episode in formation, and the
-  last chunk's policy as the output. It does not learn the game on this trainer
+- "paper": docs/model.md §2.4 as the paper gives it: the team-view Shapley critic with K = 5,
+  2 updates of 256 team transitions per 512 env steps, 256-256 networks on raw observations,
+  one critic, γ = 0.99, eq. 18 as written, a single frozen opponent, every episode in
+  formation, and the last chunk's policy as the output. It does not learn the game on this trainer
   (docs/benchmarks.md).
 
 Every field can still be overridden on the command line, after the preset is applied.
@@ -23,7 +23,13 @@ from jaxswarm.algos import (
     SMFMARLConfig,
     SQDDPGConfig,
 )
-from jaxswarm.config import EnvConfig, ReplayConfig, SelectConfig, SelfPlayConfig, TrainConfig
+from jaxswarm.training.config import (
+    EnvConfig,
+    ReplayConfig,
+    SelectConfig,
+    SelfPlayConfig,
+    TrainConfig,
+)
 
 _PAPER_NETWORKS = dict(
     gamma=0.99,

@@ -11,7 +11,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxswarm.env import EnvParams, EnvState, PursuitEvasion
-from jaxswarm.policies import Policy
+from jaxswarm.evaluation.policies import Policy
 
 
 class Trajectory(NamedTuple):

@@ -1,0 +1,1 @@
+"""What is read from finished runs: the round-robin tournament and the Shapley credit view."""
