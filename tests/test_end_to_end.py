@@ -1,6 +1,6 @@
 """What a user runs end to end: the committed notebooks carry their outputs, pictures included,
 and run with the tiny config their first cell switches on; the prepared GPU benchmark runs its
-tiny profile. The paper notebook runs first, beside tests/test_runner.py on the other core;
+tiny profile. The paper notebook runs first, beside tests/runs/test_runner.py on the other core;
 by the time the quick start and the benchmark run (tests/tiny.py's config, as the runner's
 run), their programs are in the session's compilation cache."""
 
@@ -67,7 +67,7 @@ def test_the_paper_notebook_runs_end_to_end_with_the_tiny_config(tmp_path):
 
 @pytest.mark.slow
 def test_the_notebook_runs_end_to_end_with_the_tiny_config(tmp_path):
-    """The quick start's tiny run is tests/test_runner.py's."""
+    """The quick start's tiny run is tests/runs/test_runner.py's."""
     nb = execute_tiny(PATH, tmp_path)
     data = [out.get("data", {}) for out in outputs(nb)]
     assert any("image/png" in d for d in data) and any("image/gif" in d for d in data)

@@ -1,7 +1,7 @@
 """The tiny run over two processes of two (fake CPU) devices each, for tests/test_runner.py.
 
-    python -m tests.sharded_run OUT              # starts the two processes and waits for them
-    python -m tests.sharded_run OUT PORT I       # process I of the two
+    python -m tests.runs.sharded_run OUT              # starts the two processes and waits for them
+    python -m tests.runs.sharded_run OUT PORT I       # process I of the two
 
 The two processes join by `jax.distributed` on localhost:PORT (`sharding.initialize`), so the
 run's mesh spans 4 devices, data parallel over them. Each process does the same, in step, and
@@ -99,7 +99,7 @@ def start(out: str) -> None:
     procs = []
     for i in range(2):
         with open(os.path.join(out, f"processes.{i}.log"), "w") as log:
-            command = [sys.executable, "-m", "tests.sharded_run", out, str(port), str(i)]
+            command = [sys.executable, "-m", "tests.runs.sharded_run", out, str(port), str(i)]
             procs.append(subprocess.Popen(command, stdout=log, stderr=log))
     codes = [p.wait(timeout=900) for p in procs]
     for i, code in enumerate(codes):

@@ -26,7 +26,7 @@ from tests.tiny import TINY_ARGS
 
 pytestmark = pytest.mark.slow
 TIMING = ("seconds_this_session",)
-ROOT = pathlib.Path(__file__).resolve().parents[1]
+ROOT = pathlib.Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")
@@ -168,7 +168,7 @@ def killed_train(out, moment, resume=True):
     `moment` (tests/killed_run.py); True when it was."""
     args = [*TINY_ARGS, "--checkpoint-every", "3", "--out", str(out)]
     proc = subprocess.run(
-        [sys.executable, "-m", "tests.killed_run", moment, *args, *(["--resume"] * resume)],
+        [sys.executable, "-m", "tests.runs.killed_run", moment, *args, *(["--resume"] * resume)],
         cwd=ROOT,
         capture_output=True,
         text=True,
@@ -223,7 +223,7 @@ def test_a_run_over_two_processes_of_two_devices_is_the_one_device_run(result, t
     as on one; a batch the devices cannot split is refused."""
     whole, config, res = result
     proc = subprocess.run(
-        [sys.executable, "-m", "tests.sharded_run", str(tmp_path)],
+        [sys.executable, "-m", "tests.runs.sharded_run", str(tmp_path)],
         cwd=ROOT, capture_output=True, text=True, timeout=900,
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr

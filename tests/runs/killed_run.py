@@ -1,6 +1,6 @@
 """`jaxswarm train`, killed with SIGKILL at a chosen moment (tests/test_runner.py).
 
-    python -m tests.killed_run MOMENT TRAIN_ARGS...
+    python -m tests.runs.killed_run MOMENT TRAIN_ARGS...
 
 MOMENT is `chunk:N` (while the compiled chunk N runs), `checkpoint:N` (while checkpoint N is
 being written, right after the runner handed it to orbax) or `final` (while the output
