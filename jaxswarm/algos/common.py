@@ -1,6 +1,8 @@
-"""What the deterministic actor-critic algorithms share (SMFMARL, its agent view, MFAC, MADDPG,
-SQDDPG): the state layout, the actor, the optimisers, TD3's target smoothing, the Polyak step
-and the joint actions of a centralised critic's actor terms."""
+"""What the deterministic actor-critic algorithms share (SMFMARL's two views, MFAC, MADDPG,
+SQDDPG): the state layout, the actor, the optimisers, TD3's target smoothing, the update tail
+(`update`: the critics' gradient step, the DDPG actor step, the Polyak step), the metrics, and
+the joint actions of a centralised critic's actor terms; and the masked means every algorithm
+takes over alive agents."""
 
 from __future__ import annotations
 
@@ -291,7 +293,8 @@ def masked_mean(x: chex.Array, mask: chex.Array) -> chex.Array:
 
 def per_transition(td: chex.Array, alive: chex.Array) -> chex.Array:
     """f32[B]: a team transition's priority from its agents' TD errors f32[B, N], the mean of
-    |td| over its alive agents."""
+    |td| over its alive agents (alive bool[B, N])."""
+    alive = alive.astype(td.dtype)
     return jnp.sum(jnp.abs(td) * alive, -1) / jnp.maximum(jnp.sum(alive, -1), 1.0)
 
 

@@ -160,7 +160,7 @@ def make_maddpg(config: MADDPGConfig, obs_dim: int, state_dim: int, team_size: i
         td = step.critic_aux - y
         if per_agent:  # a team transition's priority: its alive agents' mean TD error
             target_mean = common.masked_mean(y, batch.alive)
-            priorities = common.per_transition(td, batch.alive.astype(jnp.float32))
+            priorities = common.per_transition(td, batch.alive)
         else:
             target_mean, priorities = jnp.mean(y), jnp.abs(td)
         return state, common.metrics(config, step, target_mean), priorities

@@ -116,7 +116,6 @@ def make_mfac(config: MFACConfig, obs_dim: int, state_dim: int, team_size: int) 
             lambda critic, actions, _: actor_objective(q, critic, batch, actions),
         )
         metrics = common.metrics(config, step, common.masked_mean(y, batch.alive))
-        alive = batch.alive.astype(jnp.float32)
-        return state, metrics, common.per_transition(step.critic_aux - y, alive)
+        return state, metrics, common.per_transition(step.critic_aux - y, batch.alive)
 
     return common.algorithm(parts, update)

@@ -132,7 +132,6 @@ def make_mfq(config: MFQConfig, obs_dim: int, state_dim: int, team_size: int) ->
             Q_MEAN: common.masked_mean(q, batch.alive),
             TARGET_MEAN: common.masked_mean(y, batch.alive),
         }
-        alive = batch.alive.astype(jnp.float32)
-        return state, metrics, common.per_transition(q - y, alive)
+        return state, metrics, common.per_transition(q - y, batch.alive)
 
     return Algorithm(init, act, update, policy, lambda state: state.params, discrete.random_act)

@@ -176,9 +176,8 @@ def make_smfmarl_agent(config, obs_dim: int, state_dim: int, team_size: int) -> 
             lambda critics: critic_loss(parts.merge, critics, batch, y, u, masks, members),
             lambda first, a, _: actor_objective(parts.merge(first), batch, a, u, masks, weight),
         )
-        alive = batch.alive.astype(jnp.float32)
         metrics = common.metrics(config, step, common.masked_mean(y, batch.alive))
-        return state, metrics, common.per_transition(step.critic_aux - y, alive)
+        return state, metrics, common.per_transition(step.critic_aux - y, batch.alive)
 
     def coalition_value(state: common.ActorCriticState, obs, global_state, actions):
         """v(member_mask) = Σ_{j ∈ C} q(o_j, a_j, m_C, |C| / N), the first critic."""
