@@ -68,8 +68,10 @@ def random_batch(key, lead: tuple[int, ...], n: int, obs_dim: int, state_dim: in
         next_obs=jax.random.normal(keys[3], (*lead, n, obs_dim)),
         next_state=jax.random.normal(keys[4], (*lead, state_dim)),
         next_alive=alive,
-        done=jnp.zeros(lead),
+        clock=jnp.full(lead, 0.5),
+        next_clock=jnp.full(lead, 0.49),
         weights=jnp.ones(lead),
+        last_actions=jnp.zeros((*lead, n, 3)) if len(lead) == 2 else None,
     )
 
 
@@ -82,23 +84,25 @@ def measure(name: str, n: int, repeats: int) -> dict:
     algo_config = dataclasses.replace(getattr(config, section), **changes)
     algo = algo_config.build(env.obs_dim, state_dim, n)
     algo_state = algo.init(jax.random.key(0))
-    phase = (config.collect.rollout_len, config.collect.num_envs)
+    steps = algo_config.rollout_steps(config.collect.rollout_len, config.env.max_steps)
+    phase = (steps, config.collect.num_envs)
     lead = phase if algo.on_policy else (config.replay.batch_size,)
     batch = random_batch(jax.random.key(1), lead, n, env.obs_dim, state_dim)
     key = jax.random.key(2)
     t0 = time.perf_counter()
-    compiled = jax.jit(algo.update).lower(algo_state, batch, key).compile()
+    progress = jnp.float32(0.5)
+    compiled = jax.jit(algo.update).lower(algo_state, batch, key, progress).compile()
     compile_s = time.perf_counter() - t0
     memory = compiled.memory_analysis()
     mib = None
     if memory is not None:
         total = memory.temp_size_in_bytes + memory.argument_size_in_bytes
         mib = (total + memory.output_size_in_bytes - memory.alias_size_in_bytes) / 2**20
-    jax.block_until_ready(compiled(algo_state, batch, key))
+    jax.block_until_ready(compiled(algo_state, batch, key, progress))
     best = float("inf")
     for _ in range(repeats):
         t0 = time.perf_counter()
-        jax.block_until_ready(compiled(algo_state, batch, key))
+        jax.block_until_ready(compiled(algo_state, batch, key, progress))
         best = min(best, time.perf_counter() - t0)
     return {"ms_per_update": 1000 * best, "compile_s": compile_s, "memory_mib": mib}
 

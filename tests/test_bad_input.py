@@ -28,8 +28,8 @@ CLI = [
     ),
     (
         "train --algo dqn",
-        E + "algo must be one of ['coma', 'maddpg', 'mappo', 'mfac', 'mfq', 'qmix', 'smfmarl', "
-        "'sqddpg'], got 'dqn'",
+        E + "algo must be one of ['coma', 'ippo', 'maddpg', 'mappo', 'mfac', 'mfq', 'qmix', "
+        "'smfmarl', 'sqddpg'], got 'dqn'",
         2,
     ),
     ("train --total-env-steps 0", E + "total_env_steps must be >= 1, got 0", 2),
@@ -104,12 +104,12 @@ CLI = [
         2,
     ),
     (
-        "train --algo mappo --mappo.num-minibatches 1000",
+        "train --algo mappo --mappo.num-minibatches 10000",
         E + "mappo.num_minibatches must be <= the env steps of one collection phase, "
-        "collect.num_envs * collect.rollout_len = 512, got 1000",
+        "collect.num_envs * rollout_len = 6400, got 10000",
         2,
     ),
-    ("train --coma.epsilon 1.0", E + "coma.epsilon must be in [0, 1), got 1.0", 2),
+    ("train --coma.epsilon-end 1.0", E + "coma.epsilon_end must be in [0, 1), got 1.0", 2),
     (
         "train --qmix.epsilon-start 0.01",
         E + "qmix.epsilon_start must be in [epsilon_end, 1], got 0.01",

@@ -7,7 +7,7 @@ The registry of names is `jaxswarm.training.config.ALGORITHMS` (the algorithm se
 from jaxswarm.algos.base import Algorithm, AlgorithmConfig, TeamBatch
 from jaxswarm.algos.coma import COMAConfig, make_coma
 from jaxswarm.algos.maddpg import MADDPGConfig, make_maddpg
-from jaxswarm.algos.mappo import MAPPOConfig, make_mappo
+from jaxswarm.algos.mappo import IPPOConfig, MAPPOConfig, make_mappo
 from jaxswarm.algos.mfac import MFACConfig, make_mfac
 from jaxswarm.algos.mfq import MFQConfig, make_mfq
 from jaxswarm.algos.qmix import QMIXConfig, make_qmix
@@ -18,6 +18,7 @@ __all__ = [
     "Algorithm",
     "AlgorithmConfig",
     "COMAConfig",
+    "IPPOConfig",
     "MADDPGConfig",
     "MAPPOConfig",
     "MFACConfig",

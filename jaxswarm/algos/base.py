@@ -46,10 +46,17 @@ class AlgorithmConfig:
         flattened team-centric global states f32[state_dim]."""
         raise NotImplementedError
 
-    def run_checks(self, env_steps_per_phase: int) -> list[tuple[bool, str]]:
+    def rollout_steps(self, collect_rollout_len: int, max_steps: int) -> int:
+        """Steps per env of a collection phase: the run's `collect.rollout_len` (off policy)
+        unless the algorithm sets its own (on policy: whole episodes of `max_steps`)."""
+        del max_steps
+        return collect_rollout_len
+
+    def run_checks(self, env_steps_per_phase: int, max_steps: int) -> list[tuple[bool, str]]:
         """The (ok, "<field> <rule>") checks of these fields against a run's collection phase
-        of `env_steps_per_phase` env steps (`TrainConfig` runs them); none by default."""
-        del env_steps_per_phase
+        of `env_steps_per_phase` env steps and its episodes of `max_steps` (`TrainConfig`
+        runs them); none by default."""
+        del env_steps_per_phase, max_steps
         return []
 
 
@@ -63,15 +70,23 @@ class TeamBatch(NamedTuple):
     Attributes:
         obs: f32[B, N, obs_dim] the camp's observations; next_obs likewise after the step.
         state: f32[B, S] flattened team-centric global state; next_state likewise.
-        actions: f32[B, N, action_dim] actions taken (env scale, in [-1, 1]).
+        actions: f32[B, N, action_dim] the actions the algorithm's `act` returned (the env
+            clips them to [-1, 1]).
         alive: bool[B, N] before the step; next_alive after it.
         reward: f32[B] team reward (sum over the camp's agents, times the reward scale).
         agent_reward: f32[B, N] each agent's reward (times the reward scale).
-        terminated: f32[B] 1 where the episode ended by elimination (no bootstrap); truncation
-            bootstraps.
-        done: f32[B] 1 where the episode ended, by elimination or by truncation (the next
-            transition of a trajectory belongs to a new episode).
+        terminated: f32[B] 1 where the episode ended: a camp was eliminated, or the episode
+            reached its last step, where the game pays its outcome (docs/model.md §2.3).
+            Either way the return ends there: no bootstrap, and the next transition of a
+            trajectory belongs to a new episode.
+        clock: f32[B] the episode clock at the step, the fraction of max_steps left (1 at
+            the first step); next_clock after it (0 at the last). Every value function reads
+            it: the outcome is paid at the time limit.
         weights: f32[B] importance weights (all one without prioritised replay).
+        last_actions: on-policy trajectories only (None in replay batches): f32[T, E, N,
+            action_dim + 1] the actions the camp's agents took at the step before and a flag
+            1 where there is one (all zeros at an episode's first step), as COMA's critic
+            reads them.
     """
 
     obs: chex.Array
@@ -84,8 +99,10 @@ class TeamBatch(NamedTuple):
     next_obs: chex.Array
     next_state: chex.Array
     next_alive: chex.Array
-    done: chex.Array
+    clock: chex.Array
+    next_clock: chex.Array
     weights: chex.Array
+    last_actions: chex.Array | None = None
 
 
 def uniform_act(key: chex.PRNGKey, shape: tuple[int, ...]) -> chex.Array:
@@ -101,9 +118,10 @@ class Algorithm(NamedTuple):
     act(policy_params, obs f32[..., N, obs_dim], key, progress) -> actions f32[..., N, 2]: the
         exploring policy at `progress` (f32[], the fraction of the run's env steps done), the
         learner's and the frozen opponents' alike; the algorithm owns its exploration
-    update(algo_state, batch: TeamBatch, key) -> (algo_state, metrics dict, priorities): off
-        policy, a replay batch [B] and the new priorities f32[B] of its items; on policy, the
-        learner's trajectories [T, E] and priorities None
+    update(algo_state, batch: TeamBatch, key, progress) -> (algo_state, metrics dict,
+        priorities): off policy, a replay batch [B] and the new priorities f32[B] of its
+        items; on policy, the learner's trajectories [T, E] (collected at `progress`) and
+        priorities None
     policy(policy_params, obs f32[N, obs_dim], key) -> actions f32[N, 2]: the greedy policy,
         in the same form as the reference policies of `jaxswarm.evaluation.policies`
     policy_params(algo_state) -> policy_params (what an opponent copy or a checkpoint keeps)
@@ -114,16 +132,19 @@ class Algorithm(NamedTuple):
         trajectories of the collection phase just played (the algorithm's own epochs and
         minibatches)
     coalition_value: algorithms with a coalition critic (SMFMARL) only, None otherwise;
-        coalition_value(algo_state, obs f32[N, obs_dim], state f32[S], actions f32[N, 2]) ->
-        v(member_mask bool[N]) -> f32[]: the learnt value of a coalition of the camp at one
-        step, from which `jaxswarm.analysis.credit` estimates each agent's Shapley credit
+        coalition_value(algo_state, obs f32[N, obs_dim], state f32[S], clock f32[], actions
+        f32[N, 2]) -> v(member_mask bool[N]) -> f32[]: the learnt value of a coalition of the
+        camp at one step, from which `jaxswarm.analysis.credit` estimates each agent's
+        Shapley credit
     """
 
     init: Callable[[chex.PRNGKey], Any]
     act: Callable[[Any, chex.Array, chex.PRNGKey, chex.Array], chex.Array]
-    update: Callable[[Any, TeamBatch, chex.PRNGKey], tuple[Any, dict[str, chex.Array], chex.Array]]
+    update: Callable[
+        [Any, TeamBatch, chex.PRNGKey, chex.Array], tuple[Any, dict[str, chex.Array], chex.Array]
+    ]
     policy: Callable[[Any, chex.Array, chex.PRNGKey], chex.Array]
     policy_params: Callable[[Any], Any]
     random_act: Callable[[chex.PRNGKey, tuple[int, ...]], chex.Array] = uniform_act
     on_policy: bool = False
-    coalition_value: Callable[[Any, chex.Array, chex.Array, chex.Array], Callable] | None = None
+    coalition_value: Callable[..., Callable] | None = None

@@ -1,31 +1,40 @@
 """COMA (Foerster et al. 2018): counterfactual multi-agent policy gradients on the discrete
 action grid, on policy (docs/model.md §2.5).
 
-Each agent samples its grid action from a categorical policy π_θ(·|o_i), the softmax of its
-logits with an ε floor mixed in (one network shared by every agent of both camps); the greedy
-policy is the logits' argmax. A centralised critic, told which agent it values, returns for every
-action a of agent i the team's value with the teammates' actions held fixed:
+Reference: Foerster et al. 2018, "Counterfactual Multi-Agent Policy Gradients"; code
+oxwhirl/pymarl (learners/coma_learner.py, modules/critics/coma.py, config/algs/coma.yaml),
+whose settings these are. Each agent samples its grid action from a categorical policy, the
+softmax of its logits with an ε floor mixed in, π_ε = (1 − ε) softmax + ε/9, ε annealed from
+0.5 to 0.01 over the first 5% of the run (pymarl: over 100k of its 2.05M env steps); the
+gradient reads the same ε-mixed π. The greedy policy is the logits' argmax. A centralised
+critic returns, for every action a of agent i, the team's value with the teammates' actions
+held fixed:
 
-    Q_φ(s, a_−i, ·)_i ∈ R⁹    from (s, o_i, the teammates' one-hot actions, one-hot i),
+    Q_φ(s, τ, o_i, u_{-i}, u_prev, i)_a ∈ R⁹,
 
-agent i's own action left out of the input (and the actions of UAVs not alive zeroed). The
-critic learns TD(λ) returns of the team reward (or with `reward="agent"` of agent i's own,
-`onpolicy.rewards`) along the learner's trajectories,
+from the team-centric state, the episode clock, agent i's observation, the teammates' one-hot
+actions (agent i's own zeroed), every agent's one-hot action at the step before and one-hot i
+(128-128 ReLU). It learns SARSA TD(λ) returns (λ 0.8, γ 0.99) of the team reward from a target
+critic at the actions taken,
 
-    G_t = λ-returns (`onpolicy.gae`) of Q_φ̄(s_t, a_t)_i, bootstrapped from
-          V̄_i(s′) = Σ_a π_θ(a|o′_i) Q_φ̄(s′, a′_−i, a)_i with a′ ~ π_θ at the next state,
+    G_t = r_t + γ (1 − terminated_t) [(1 − λ) Q̄(x_{t+1})_{u_{t+1}} + λ G_{t+1}],
 
-φ̄ a Polyak target. The actor ascends Σ_i A_i log π_θ(a_i|o_i) with the counterfactual
+the phase's last step bootstrapping from an action sampled from π_ε at s′; the critic takes
+one RMSprop step (5e-4, decay 0.99, ε 1e-5 outside the root, clip 10) per time step, the
+phase's last step first, and the target critic is copied every 200 critic steps. Then the
+actor takes one RMSprop step on −mean_alive A_i log π_ε(u_i|o_i) with the counterfactual
 advantage
 
-    A_i = Q_φ(s, a)_i − Σ_a′ π_θ(a′|o_i) Q_φ(s, (a_−i, a′))_i,
+    A_i = Q(x_t)_{u_i} − Σ_a π_ε(a|o_i) Q(x_t)_a,
 
-which marginalises agent i's own action alone, plus `entropy_coef` times the policy's
-entropy. Each minibatch takes one critic step, then one actor step with the updated critic.
+each Q(x_t) the critic's just before its own step, which marginalises agent i's own action
+alone (no entropy term, as pymarl; `entropy_coef` adds one).
 
-The losses are module-level functions of the critic `q_values(params, state f32[..., S], obs
-f32[..., N, obs_dim], index i32[..., N], alive bool[..., N]) -> Q(s, a_−i, ·)_i f32[..., N, 9]`
-and the sampling policy `pi(params, obs) -> distrax.Categorical`.
+Departures, all deliberate: a feed-forward actor on the observation (its body-frame
+features) without the last action or agent id (pymarl's agent is a GRU on observation, last
+action and id); the episode clock in the critic; a phase of every env's last `max_steps`
+steps (64 envs, staggered episodes) where pymarl learns from 8 whole episodes a batch; the
+trainer's self-play and exploring starts.
 """
 
 from __future__ import annotations
@@ -48,34 +57,48 @@ from jaxswarm.algos.discrete import NUM_ACTIONS
 @dataclasses.dataclass(frozen=True)
 class COMAConfig(onpolicy.OnPolicyConfig):
     """COMA: the on-policy hyper-parameters (`gae_lambda` the λ of the critic's TD(λ)
-    returns), then its own.
+    returns) at pymarl's values, then its own.
 
     Attributes:
-        tau: Polyak rate of the target critic (per minibatch step).
-        actor_lr: Adam learning rate of the policy.
-        critic_lr: Adam learning rate of the critic.
-        epsilon: the floor mixed into the policy, π = (1 − ε) softmax(logits) + ε/9, in the
-            actions it samples and in the gradient (COMA's exploration, kept on policy).
+        actor_lr: RMSprop learning rate of the policy.
+        critic_lr: RMSprop learning rate of the critic.
+        target_interval: critic steps between copies of the target critic.
+        epsilon_start: the floor mixed into the policy, π = (1 − ε) softmax(logits) + ε/9,
+            at the start of the run, annealed linearly...
+        epsilon_end: ...to this value...
+        epsilon_anneal: ...over this fraction of the run's env steps.
     """
 
+    gamma: float = 0.99
     gae_lambda: float = 0.8
-    entropy_coef: float = 0.01
-    tau: float = 0.01
-    actor_lr: float = 1e-4
+    actor_lr: float = 5e-4
     critic_lr: float = 5e-4
-    epsilon: float = 0.05
+    target_interval: int = 200
+    epsilon_start: float = 0.5
+    epsilon_end: float = 0.01
+    epsilon_anneal: float = 0.05
 
     def __post_init__(self):
         checks = [
-            (0.0 < self.tau <= 1.0, "tau must be in (0, 1]"),
             (self.actor_lr > 0, "actor_lr must be > 0"),
             (self.critic_lr > 0, "critic_lr must be > 0"),
-            (0.0 <= self.epsilon < 1.0, "epsilon must be in [0, 1)"),
+            (self.target_interval >= 1, "target_interval must be >= 1"),
+            (0.0 <= self.epsilon_end < 1.0, "epsilon_end must be in [0, 1)"),
+            (
+                self.epsilon_end <= self.epsilon_start < 1.0,
+                "epsilon_start must be in [epsilon_end, 1)",
+            ),
+            (0.0 < self.epsilon_anneal <= 1.0, "epsilon_anneal must be in (0, 1]"),
         ]
         check_config(self, "coma", checks + self.shared_checks())
 
     def build(self, obs_dim: int, state_dim: int, team_size: int) -> Algorithm:
         return make_coma(self, obs_dim, state_dim, team_size)
+
+    def epsilon(self, progress: chex.Array) -> chex.Array:
+        """ε at `progress` in [0, 1] of the run."""
+        done = jnp.minimum(progress / self.epsilon_anneal, 1.0)
+        return self.epsilon_start + (self.epsilon_end - self.epsilon_start) * done
 
 
 @struct.dataclass
@@ -85,6 +108,8 @@ class COMAState:
     critic_target: Any
     actor_opt: Any
     critic_opt: Any
+    critic_steps: chex.Array  # i32[] critic steps taken
+    target_step: chex.Array  # i32[] the critic step of the target's last copy
 
 
 def counterfactual_advantage(q: chex.Array, probs: chex.Array, index: chex.Array) -> chex.Array:
@@ -93,52 +118,67 @@ def counterfactual_advantage(q: chex.Array, probs: chex.Array, index: chex.Array
     return discrete.taken(q, index) - jnp.sum(probs * q, axis=-1)
 
 
-def critic_inputs(
-    state: chex.Array, obs: chex.Array, index: chex.Array, alive: chex.Array
-) -> chex.Array:
-    """f32[..., N, S + obs + 9N + N]: agent i's critic input (s, o_i, the one-hot actions of
-    the alive teammates with agent i's own row zeroed, one-hot i)."""
+def critic_inputs(state, clock, obs, index, alive, last) -> chex.Array:
+    """f32[..., N, S + 1 + obs + 9N + 9N + N]: agent i's critic input (s, τ, o_i, the one-hot
+    actions of the alive teammates with agent i's own zeroed, every agent's one-hot action
+    at the step before (`TeamBatch.last_actions`: zeros where there is none), one-hot i)."""
     n = index.shape[-1]
     onehot = jax.nn.one_hot(index, NUM_ACTIONS) * alive[..., None]  # [..., N, 9]
     others = jnp.where(jnp.eye(n, dtype=bool)[:, :, None], 0.0, onehot[..., None, :, :])
     others = others.reshape(index.shape + (n * NUM_ACTIONS,))  # [..., i, 9N]
-    lead = index.shape
-    states = jnp.broadcast_to(state[..., None, :], lead + state.shape[-1:])
-    ids = jnp.broadcast_to(jnp.eye(n), lead + (n,))
-    return jnp.concatenate([states, obs, others, ids], axis=-1)
-
-
-def returns(q_values, pi, critic_target, actor, batch: TeamBatch, key, config) -> chex.Array:
-    """TD(λ) returns G f32[T, E, N] of the target critic along the trajectories [T, E],
-    bootstrapped from V̄_i(s′) = Σ_a π(a|o′_i) Q̄(s′, a′_−i, a)_i with a′ ~ π at s′ (`key`);
-    the team reward, or each agent's own (`config.reward`, `onpolicy.rewards`)."""
-    index = discrete.to_index(batch.actions)
-    q = q_values(critic_target, batch.state, batch.obs, index, batch.alive)
-    next_pi = pi(actor, batch.next_obs)
-    next_index = next_pi.sample(seed=key)
-    q_next = q_values(critic_target, batch.next_state, batch.next_obs, next_index, batch.next_alive)
-    v_next = jnp.sum(next_pi.probs * q_next, axis=-1)
-    reward, terminated, done = onpolicy.rewards(config.reward, batch)
-    _, g = onpolicy.gae(
-        reward, discrete.taken(q, index), v_next, terminated, done, config.gamma, config.gae_lambda
+    before = jax.nn.one_hot(discrete.to_index(last[..., :2]), NUM_ACTIONS) * last[..., 2:]
+    before = jnp.broadcast_to(
+        before.reshape(index.shape[:-1] + (1, n * NUM_ACTIONS)), index.shape + (n * NUM_ACTIONS,)
     )
+    lead = index.shape
+    states = jnp.broadcast_to(
+        networks.with_clock(state, clock)[..., None, :], lead + (state.shape[-1] + 1,)
+    )
+    ids = jnp.broadcast_to(jnp.eye(n), lead + (n,))
+    return jnp.concatenate([states, obs, others, before, ids], axis=-1)
+
+
+def next_actions(batch: TeamBatch, sampled: chex.Array) -> tuple[chex.Array, chex.Array]:
+    """(u_{t+1} i32[T, E, N], flagged last actions at t + 1 f32[T, E, N, 3]) along trajectories
+    [T, E]: the action taken at the next step of the trajectory, the phase's last step taking
+    `sampled` (i32[E, N], from π at s′); the next step's last actions are this step's."""
+    index = discrete.to_index(batch.actions)
+    following = jnp.concatenate([index[1:], sampled[None]], axis=0)
+    last = jnp.concatenate([batch.actions, jnp.ones_like(batch.actions[..., :1])], -1)
+    return following, last
+
+
+def returns(q_values, critic_target, batch: TeamBatch, sampled, config) -> chex.Array:
+    """TD(λ) returns G f32[T, E, N] of the target critic at the actions taken along the
+    trajectories [T, E] (`next_actions`), of the team reward or each agent's own
+    (`config.reward`, `onpolicy.rewards`)."""
+    index = discrete.to_index(batch.actions)
+    x = (batch.state, batch.clock, batch.obs, index, batch.alive, batch.last_actions)
+    q = discrete.taken(q_values(critic_target, *x), index)
+    following, last = next_actions(batch, sampled)
+    x_next = (batch.next_state, batch.next_clock, batch.next_obs, following, batch.next_alive)
+    q_next = discrete.taken(q_values(critic_target, *x_next, last), following)
+    reward, ends = onpolicy.rewards(config.reward, batch)
+    _, g = onpolicy.gae(reward, q, q_next, ends, ends, config.gamma, config.gae_lambda)
     return g
 
 
-def critic_loss(q_values, critic, batch: TeamBatch, g: chex.Array):
-    """(the mean over alive agents of (Q(s, a)_i − G_i)², Q(s, a)_i) for a minibatch of
-    transitions [M] and their returns g f32[M, N]."""
-    index = discrete.to_index(batch.actions)
-    pred = discrete.taken(q_values(critic, batch.state, batch.obs, index, batch.alive), index)
-    return common.masked_mean((pred - g) ** 2, batch.alive), pred
+def critic_loss(q_values, critic, step: TeamBatch, g: chex.Array):
+    """(the mean over alive agents of (Q(x)_{u_i} − G_i)², Q(x) f32[E, N, 9]) at one time step
+    of the trajectories (`step` a TeamBatch [E], g f32[E, N] its returns)."""
+    index = discrete.to_index(step.actions)
+    x = (step.state, step.clock, step.obs, index, step.alive, step.last_actions)
+    q = q_values(critic, *x)
+    return common.masked_mean((discrete.taken(q, index) - g) ** 2, step.alive), q
 
 
 def actor_loss(pi, actor, batch: TeamBatch, q: chex.Array, entropy_coef: float):
-    """(−mean over alive agents of A_i log π(a_i|o_i) + c_H H(π(·|o_i)), A f32[M, N]) with
-    the counterfactual advantage A of the critic's values q f32[M, N, 9] (held fixed)."""
+    """(−mean over alive agents of A_i log π(u_i|o_i) + c_H H(π(·|o_i)), A f32[..., N]) with
+    the counterfactual advantage A of the critic's values q f32[..., N, 9] (held fixed)."""
     index = discrete.to_index(batch.actions)
     dist = pi(actor, batch.obs)
     advantage = counterfactual_advantage(q, jax.lax.stop_gradient(dist.probs), index)
+    advantage = jax.lax.stop_gradient(advantage)
     objective = advantage * dist.log_prob(index) + entropy_coef * dist.entropy()
     return -common.masked_mean(objective, batch.alive), advantage
 
@@ -148,7 +188,7 @@ def make_coma(config: COMAConfig, obs_dim: int, state_dim: int, team_size: int) 
     team-centric global states f32[state_dim]."""
     n = team_size
     features, obs_width = networks.obs_features(obs_dim, config.egocentric)
-    critic_width = state_dim + obs_width + n * NUM_ACTIONS + n
+    critic_width = state_dim + 1 + obs_width + 2 * n * NUM_ACTIONS + n
 
     def make(key: chex.PRNGKey):
         rngs = networks.Rngs(key)
@@ -159,60 +199,76 @@ def make_coma(config: COMAConfig, obs_dim: int, state_dim: int, team_size: int) 
         return networks.split(actor), networks.split(critic)
 
     (actor_def, _), (critic_def, _) = make(jax.random.key(0))
-    actor_tx = common.adam(config.actor_lr, config.grad_clip)
-    critic_tx = common.adam(config.critic_lr, config.grad_clip)
+    rmsprop = lambda lr: optax.chain(
+        optax.clip_by_global_norm(config.grad_clip),
+        optax.rmsprop(lr, decay=0.99, eps=1e-5, eps_in_sqrt=False),
+    )
+    actor_tx, critic_tx = rmsprop(config.actor_lr), rmsprop(config.critic_lr)
 
-    def pi(actor, obs) -> distrax.Categorical:
+    def pi(actor, obs, epsilon) -> distrax.Categorical:
         """The sampling policy: the softmax of the logits with the ε floor mixed in."""
         probs = jax.nn.softmax(networks.merge(actor_def, actor)(obs), axis=-1)
-        floor = config.epsilon / NUM_ACTIONS
-        return distrax.Categorical(probs=(1.0 - config.epsilon) * probs + floor)
+        return distrax.Categorical(probs=(1.0 - epsilon) * probs + epsilon / NUM_ACTIONS)
 
-    def q_values(critic, state, obs, index, alive):
-        """Q(s, a_−i, ·)_i f32[..., N, 9]."""
-        inputs = critic_inputs(state, features(obs), index, alive)
+    def q_values(critic, state, clock, obs, index, alive, last):
+        """Q(s, τ, o_i, u_{-i}, u_prev, i) f32[..., N, 9]."""
+        inputs = critic_inputs(state, clock, features(obs), index, alive, last)
         return networks.merge(critic_def, critic)(inputs)
 
     def init(key: chex.PRNGKey) -> COMAState:
         (_, actor), (_, critic) = make(key)
-        return COMAState(actor, critic, critic, actor_tx.init(actor), critic_tx.init(critic))
+        zero = jnp.zeros((), jnp.int32)
+        opts = (actor_tx.init(actor), critic_tx.init(critic))
+        return COMAState(actor, critic, critic, *opts, zero, zero)
 
     def policy(actor, obs: chex.Array, key: chex.PRNGKey) -> chex.Array:
         del key
         return discrete.to_action(jnp.argmax(networks.merge(actor_def, actor)(obs), axis=-1))
 
     def act(actor, obs: chex.Array, key: chex.PRNGKey, progress: chex.Array) -> chex.Array:
-        del progress
-        return discrete.to_action(pi(actor, obs).sample(seed=key))
+        return discrete.to_action(pi(actor, obs, config.epsilon(progress)).sample(seed=key))
 
-    def step(state: COMAState, data):
-        batch, g = data
-        index = discrete.to_index(batch.actions)
-        bound = lambda critic: critic_loss(q_values, critic, batch, g)
-        (loss_c, pred), grads = jax.value_and_grad(bound, has_aux=True)(state.critic)
-        critic, critic_opt = common.apply(critic_tx, grads, state.critic_opt, state.critic)
-        q = jax.lax.stop_gradient(q_values(critic, batch.state, batch.obs, index, batch.alive))
-        bound = lambda actor: actor_loss(pi, actor, batch, q, config.entropy_coef)
+    def critic_step(carry, data):
+        """One critic step at one time step of the trajectories (the scan runs them last
+        first); returns the Q it computed before the step."""
+        critic, opt, target, steps, target_step = carry
+        step, g = data
+        grad_fn = jax.value_and_grad(lambda c: critic_loss(q_values, c, step, g), has_aux=True)
+        (loss, q), grads = grad_fn(critic)
+        critic, opt = common.apply(critic_tx, grads, opt, critic)
+        return (critic, opt, target, steps + 1, target_step), (loss, q)
+
+    def update(state: COMAState, batch: TeamBatch, key: chex.PRNGKey, progress):
+        epsilon = config.epsilon(progress)
+        sampled = pi(state.actor, batch.next_obs[-1], epsilon).sample(seed=key)
+        g = jax.lax.stop_gradient(returns(q_values, state.critic_target, batch, sampled, config))
+
+        # CRITIC: a step per time step, the last first
+        carry = (state.critic, state.critic_opt, state.critic_target)
+        carry = carry + (state.critic_steps, state.target_step)
+        carry, (losses, q) = jax.lax.scan(critic_step, carry, (batch, g), reverse=True)
+        critic, critic_opt, target, steps, target_step = carry
+        copy = steps - target_step >= config.target_interval
+        target = jax.tree.map(lambda new, old: jnp.where(copy, new, old), critic, target)
+        target_step = jnp.where(copy, steps, target_step)
+
+        # ACTOR: one step on the whole phase, with each step's Q from before its critic step
+        bound = lambda actor: actor_loss(
+            lambda a, o: pi(a, o, epsilon), actor, batch, q, config.entropy_coef
+        )
         (loss_a, advantage), grads = jax.value_and_grad(bound, has_aux=True)(state.actor)
         actor, actor_opt = common.apply(actor_tx, grads, state.actor_opt, state.actor)
-        target = optax.incremental_update(critic, state.critic_target, config.tau)
+        taken = discrete.taken(q, discrete.to_index(batch.actions))
         metrics = {
-            CRITIC_LOSS: loss_c,
+            CRITIC_LOSS: jnp.mean(losses),
             "actor_loss": loss_a,
-            Q_MEAN: common.masked_mean(pred, batch.alive),
+            Q_MEAN: common.masked_mean(taken, batch.alive),
             TARGET_MEAN: common.masked_mean(g, batch.alive),
             "advantage_rms": jnp.sqrt(common.masked_mean(advantage**2, batch.alive)),
+            "epsilon": epsilon,
         }
-        return COMAState(actor, critic, target, actor_opt, critic_opt), metrics
-
-    def update(state: COMAState, batch: TeamBatch, key: chex.PRNGKey):
-        key_next, key_epochs = jax.random.split(key)
-        g = returns(q_values, pi, state.critic_target, state.actor, batch, key_next, config)
-        data = onpolicy.flatten((batch, jax.lax.stop_gradient(g)))
-        state, metrics = onpolicy.minibatch_epochs(
-            key_epochs, data, config.num_epochs, config.num_minibatches, step, state
-        )
-        return state, metrics, None
+        new = COMAState(actor, critic, target, actor_opt, critic_opt, steps, target_step)
+        return new, metrics, None
 
     return Algorithm(
         init,

@@ -1,30 +1,39 @@
-"""MADDPG (Lowe et al. 2017) for a cooperative camp: deterministic actors and one centralised
-critic on the global state and every teammate's action (docs/model.md §2.5).
+"""MADDPG (Lowe et al. 2017): deterministic actors and a centralised critic per agent on the
+teammates' observations and actions (docs/model.md §2.5).
 
-The camp's critic Q_φ(s, a_1..a_N) values the team reward from the team-centric global state
-and the joint action (the actions of UAVs not alive are zeros; one network for both camps):
+Reference: Lowe et al. 2017, "Multi-Agent Actor-Critic for Mixed Cooperative-Competitive
+Environments"; code openai/maddpg (maddpg/trainer/maddpg.py). Agent i's critic reads every
+agent's observation and action and learns agent i's own reward. Here one critic, shared by
+the agents of both camps, reads agent i's own observation and action in a fixed first slot,
+then its teammates' in index order, and the episode clock τ:
 
-    y = R + γ (1 − terminated) Q_φ̄(s′, μ_θ̄(o′_1)..μ_θ̄(o′_N)),
+    Q_φ(o_i, a_i, o_{-i}, a_{-i}, τ),   o_{-i}, a_{-i} the N − 1 teammates' (zeros if not alive),
 
-the next actions of the UAVs alive after the step. The actor (shared by the agents) ascends,
-for each alive agent i, Q_φ(s, a_1..μ_θ(o_i)..a_N): its own action from the actor, its
-teammates' from the buffer, so agent i's term sends gradient through a_i alone.
+    y_i = r_i + γ (1 − terminated) alive′_i Q_φ̄(o′_i, μ_θ̄(o′_i), o′_{-i}, μ_θ̄(o′_{-i}), τ′),
 
-With `reward="agent"` (Lowe et al.'s own form: a critic per agent, each of its agent's reward)
-one shared critic Q_φ(s, a_1..a_N, o_i, i) reads agent i's observation and one-hot index too
-(so that it knows which slot of the joint action is agent i's) and values agent i's own
-reward, its bootstrap cut where agent i is caught:
+a UAV removed in the step having no future. The actor (shared by the agents) ascends, for
+each alive agent i, Q_φ(o_i, μ_θ(o_i), o_{-i}, a_{-i}, τ) with the teammates' buffer actions,
+as the reference's actor update does, so agent i's term sends gradient through a_i alone.
 
-    y_i = r_i + γ (1 − terminated) alive′_i Q_φ̄(s′, μ_θ̄(o′_1)..μ_θ̄(o′_N), o′_i, i),
+Departures, all deliberate: one critic and one actor shared by the agents (the reference has a
+network per agent; the own-first slot tells the shared critic whose value it is, in place of
+a network of its own); the critic reads the teammates, not the opponents (the camp's agents
+are its learners); the episode clock is an input; a deterministic actor with Gaussian
+exploration noise and the observation's body-frame features (`egocentric`), as every
+deterministic actor here (the reference samples a Gaussian of learnt std for continuous
+actions); the shared trainer's update schedule (replay batches of 64, 16 updates per 512 env
+steps where the reference updates a batch of 1024 every 100 steps) and a global-norm clip of
+the gradient (10, as every actor-critic here) where the reference clips each variable's norm
+at 0.5; Adam at the actor-critics' 1e-4 (actor) and 5e-4 (critic) where the reference's is
+1e-2 for both (set for MPE's small inputs: on the one-step credit task of
+tests/algos/test_learning.py on 15v15 states it learnt nothing in 2,000 updates, greedy error
+1.357 → 1.353, where 1e-4 / 5e-4 brought it to 0.347). The reference's other settings are the
+defaults: τ 0.01, γ 0.95, 64-64 layers, one critic without target smoothing, the actor's 1e-3
+L2 on its pre-tanh outputs. With `reward="team"` every agent's critic values the camp's reward
+instead of its own.
 
-and agent i's actor term is its own critic's, Q_φ(s, a_1..μ_θ(o_i)..a_N, o_i, i).
-
-The critic's input grows with the team (N actions), which mean-field critics avoid; it is the
-paper's centralised-critic baseline.
-
-The losses are module-level functions of the critic `q(params, state f32[..., S], joint actions
-f32[..., N, 2], alive bool[..., N], own f32[..., obs_width + N] or None) -> f32[...]` (`own`:
-with `reward="agent"`, the valued agent's observation features and one-hot index).
+The losses are module-level functions of the critic `q(params, own f32[..., obs_width + 2],
+others f32[..., (N − 1)·(obs_width + 2)], clock f32[...]) -> f32[...]`.
 """
 
 from __future__ import annotations
@@ -35,6 +44,7 @@ from typing import Literal
 import chex
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from jaxswarm.algos import common, networks
 from jaxswarm.algos.base import Algorithm, TeamBatch, check_config
@@ -43,16 +53,19 @@ from jaxswarm.algos.common import ACTION_DIM
 
 @dataclasses.dataclass(frozen=True)
 class MADDPGConfig(common.ActorCriticConfig):
-    """MADDPG: the actor-critic hyper-parameters every deterministic actor here shares, then
-    its own.
+    """MADDPG: the actor-critic hyper-parameters every deterministic actor here shares, where
+    openai/maddpg's differ at its values (but the learning rates and the clip), then its own.
 
     Attributes:
-        reward: what the critic values: "team", one Q(s, a) of the team reward, or "agent",
-            one Q(s, a, o_i, i) of each agent's own reward (`egocentric` then shapes its o_i;
-            with "team" it concerns the actor only).
+        reward: what agent i's critic values: "agent", its own reward (the reference), or
+            "team", the camp's.
     """
 
-    reward: Literal["team", "agent"] = "team"
+    tau: float = 0.01
+    critic_hidden: tuple[int, ...] = (64, 64)
+    num_critics: int = 1
+    target_noise: float = 0.0
+    reward: Literal["agent", "team"] = "agent"
 
     def __post_init__(self):
         checks = [(self.reward in ("team", "agent"), "reward must be 'team' or 'agent'")]
@@ -62,107 +75,82 @@ class MADDPGConfig(common.ActorCriticConfig):
         return make_maddpg(self, obs_dim, state_dim, team_size)
 
 
-def expand(x: chex.Array, n: int) -> chex.Array:
-    """x f32[B, ...] repeated for each of the N agents: f32[B, N, ...] (agent i's copy)."""
-    return jnp.broadcast_to(x[:, None], (x.shape[0], n) + x.shape[1:])
+def critic_inputs(features, obs, actions, alive) -> tuple[chex.Array, chex.Array]:
+    """(own f32[B, N, w + 2], others f32[B, N, (N − 1)(w + 2)]): agent i's (observation
+    features, action) and its teammates' in index order, the actions of UAVs not alive
+    zeroed; obs f32[B, N, obs_dim], actions f32[B, N, 2], alive bool[B, N]."""
+    n = alive.shape[-1]
+    pairs = jnp.concatenate([features(obs), jnp.where(alive[..., None], actions, 0.0)], -1)
+    others = np.array([[j for j in range(n) if j != i] for i in range(n)], np.int32)
+    rest = pairs[:, others].reshape(pairs.shape[:2] + (-1,))  # [B, i, (N - 1)(w + 2)]
+    return pairs, rest
 
 
-def critic_values(q, critics, state, own, actions, alive) -> chex.Array:
-    """The critics' values f32[C, B] of the team (own None) or f32[C, B, N] of each agent i
-    (own f32[B, N, obs_width + N], `reward="agent"`), critics stacked [C]; state f32[B, S],
-    actions f32[B, N, 2], alive bool[B, N]."""
-    if own is None:
-        args = (state, actions, alive, None)
-    else:
-        n = alive.shape[-1]
-        args = (expand(state, n), expand(actions, n), expand(alive, n), own)
-    return jax.vmap(q, in_axes=(0, None, None, None, None))(critics, *args)
-
-
-def targets(q, critics_target, own_next, next_actions, batch: TeamBatch, gamma: float):
-    """y, the minimum over the target critics: y = R + γ (1 − terminated) Q̄(s′, a′) f32[B] of
-    the team reward (own_next None), or y_i = r_i + γ (1 − terminated) alive′_i Q̄(s′, a′, o′_i,
-    i) f32[B, N] of each agent's own (own_next: `own` of o′); next_actions f32[B, N, 2]."""
-    values = critic_values(
-        q, critics_target, batch.next_state, own_next, next_actions, batch.next_alive
+def targets(q, features, critics_target, next_actions, batch: TeamBatch, gamma, team: bool):
+    """y f32[B, N], the minimum over the target critics (stacked [C]): y_i = r_i (or R with
+    `team`) + γ (1 − terminated) alive′_i Q̄(o′_i, a′_i, o′_{-i}, a′_{-i}, τ′); next_actions
+    f32[B, N, 2] the target actor's at o′."""
+    own, rest = critic_inputs(features, batch.next_obs, next_actions, batch.next_alive)
+    q_next = jax.vmap(q, in_axes=(0, None, None, None))(
+        critics_target, own, rest, batch.next_clock[:, None]
     )
-    q_next = jnp.min(values, axis=0)
-    if own_next is None:
-        y = batch.reward + gamma * (1.0 - batch.terminated) * q_next
-    else:  # an agent caught in the step has no future reward
-        keep = (1.0 - batch.terminated)[:, None] * batch.next_alive
-        y = batch.agent_reward + gamma * keep * q_next
-    return jax.lax.stop_gradient(y)
+    keep = (1.0 - batch.terminated)[:, None] * batch.next_alive
+    reward = batch.reward[:, None] if team else batch.agent_reward
+    return jax.lax.stop_gradient(reward + gamma * keep * jnp.min(q_next, axis=0))
 
 
-def critic_loss(q, critics, own, batch: TeamBatch, y: chex.Array):
-    """(loss, the first critic's values): Σ_c of the importance-weighted squared TD errors
-    on the buffer's actions, averaged over transitions (team) or over alive agents (agent)."""
-    pred = critic_values(q, critics, batch.state, own, batch.actions, batch.alive)
-    if own is None:
-        weights, count = batch.weights, y.shape[0]
-    else:
-        alive = batch.alive.astype(jnp.float32)
-        weights, count = batch.weights[:, None] * alive, jnp.maximum(jnp.sum(alive), 1.0)
-    return jnp.sum(weights * jnp.sum((pred - y) ** 2, 0)) / count, pred[0]
+def critic_loss(q, features, critics, batch: TeamBatch, y: chex.Array):
+    """(loss, the first critic's Q f32[B, N]): Σ_c Σ_{b,i} w_b alive_i (Q_c − y_i)² / N_alive
+    on the buffer's actions."""
+    own, rest = critic_inputs(features, batch.obs, batch.actions, batch.alive)
+    pred = jax.vmap(q, in_axes=(0, None, None, None))(critics, own, rest, batch.clock[:, None])
+    alive = batch.alive.astype(jnp.float32)
+    weights = batch.weights[:, None] * alive
+    loss = jnp.sum(weights * jnp.sum((pred - y) ** 2, 0)) / jnp.maximum(jnp.sum(alive), 1.0)
+    return loss, pred[0]
 
 
-def actor_objective(q, critic, own, batch: TeamBatch, actions: chex.Array) -> chex.Array:
-    """f32[]: the mean over alive agents i of Q(s, a_1..a_i..a_N(, o_i, i)) with a_i from
-    `actions` f32[B, N, 2] (the actor's) and the teammates' from the buffer, so that agent i's
-    term sends gradient through its own action alone."""
-    n = batch.alive.shape[-1]
-    joints = common.own_action_joints(actions, batch.actions)  # [B, i, j, d]
-    value = q(critic, expand(batch.state, n), joints, expand(batch.alive, n), own)  # [B, i]
+def actor_objective(q, features, critic, batch: TeamBatch, actions: chex.Array) -> chex.Array:
+    """f32[]: the mean over alive agents i of Q(o_i, a_i, o_{-i}, a_{-i}, τ) with a_i from
+    `actions` f32[B, N, 2] (the actor's) and the teammates' from the buffer."""
+    own, rest = critic_inputs(features, batch.obs, batch.actions, batch.alive)
+    mine, _ = critic_inputs(features, batch.obs, actions, batch.alive)
+    value = q(critic, mine, rest, batch.clock[:, None])  # [B, i]
     return common.masked_mean(value, batch.alive)
 
 
 def make_maddpg(config: MADDPGConfig, obs_dim: int, state_dim: int, team_size: int) -> Algorithm:
-    """MADDPG for camps of `team_size` agents with observations f32[obs_dim] and flattened
-    team-centric global states f32[state_dim]."""
+    """MADDPG for camps of `team_size` agents with observations f32[obs_dim] (the global state
+    is not read: agent i's critic reads its camp's observations)."""
+    del state_dim
     n = team_size
-    per_agent = config.reward == "agent"
     features, obs_width = networks.obs_features(obs_dim, config.egocentric)
-    own_width = obs_width + n if per_agent else 0
 
     def make_critic(key: chex.PRNGKey) -> networks.MLP:
-        sizes = [state_dim + own_width + n * ACTION_DIM, *config.critic_hidden, 1]
+        sizes = [n * (obs_width + ACTION_DIM) + 1, *config.critic_hidden, 1]
         return networks.MLP(sizes, rngs=networks.Rngs(key))
 
     parts = common.parts(config, obs_dim, make_critic)
+    team = config.reward == "team"
 
-    def q(params, state, actions, alive, own):
-        joint = jnp.where(alive[..., None], actions, 0.0).reshape(actions.shape[:-2] + (-1,))
-        inputs = [state, joint] + ([own] if per_agent else [])
-        return parts.merge(params)(jnp.concatenate(inputs, -1))[..., 0]
+    def q(params, own, rest, clock):
+        x = networks.with_clock(jnp.concatenate([own, rest], -1), clock)
+        return parts.merge(params)(x)[..., 0]
 
-    def own(obs):
-        """f32[B, N, obs_width + N] with `reward="agent"`: each agent's (features of its)
-        observation and one-hot index; None with "team"."""
-        if not per_agent:
-            return None
-        ids = jnp.broadcast_to(jnp.eye(n, dtype=obs.dtype), obs.shape[:-1] + (n,))
-        return jnp.concatenate([features(obs), ids], -1)
-
-    def update(state: common.ActorCriticState, batch: TeamBatch, key: chex.PRNGKey):
+    def update(state: common.ActorCriticState, batch: TeamBatch, key: chex.PRNGKey, progress):
+        del progress
         a_next = parts.actor.policy(state.actor_target, batch.next_obs, None)
         a_next = common.smooth_targets(a_next, key, config.target_noise)
-        y = targets(q, state.critic_target, own(batch.next_obs), a_next, batch, config.gamma)
-        mine = own(batch.obs)
+        y = targets(q, features, state.critic_target, a_next, batch, config.gamma, team)
         state, step = common.update(
             parts,
             config,
             state,
             batch.obs,
-            lambda critics: critic_loss(q, critics, mine, batch, y),
-            lambda critic, actions, _: actor_objective(q, critic, mine, batch, actions),
+            lambda critics: critic_loss(q, features, critics, batch, y),
+            lambda critic, actions, _: actor_objective(q, features, critic, batch, actions),
         )
-        td = step.critic_aux - y
-        if per_agent:  # a team transition's priority: its alive agents' mean TD error
-            target_mean = common.masked_mean(y, batch.alive)
-            priorities = common.per_transition(td, batch.alive)
-        else:
-            target_mean, priorities = jnp.mean(y), jnp.abs(td)
-        return state, common.metrics(config, step, target_mean), priorities
+        metrics = common.metrics(config, step, common.masked_mean(y, batch.alive))
+        return state, metrics, common.per_transition(step.critic_aux - y, batch.alive)
 
     return common.algorithm(parts, update)

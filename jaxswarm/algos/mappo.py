@@ -1,220 +1,391 @@
-"""MAPPO (Yu et al. 2022): PPO with a centralised value function, on policy (docs/model.md §2.5).
+"""MAPPO (Yu et al. 2022) and IPPO (de Witt et al. 2020): PPO with a shared Gaussian policy and a
+value function of the agent-specific global state (MAPPO) or of the agent's own observation
+(IPPO), on policy (docs/model.md §2.5).
 
-Each agent samples its continuous action from a squashed Gaussian policy
-π_θ(·|o_i) = tanh(N(μ_θ(o_i), diag σ²)), σ a learnt state-independent vector (one network
-shared by every agent of both camps); the greedy policy is tanh(μ_θ(o_i)). The value function
-V_φ(s, o_i) reads the team-centric global state and the agent's own observation (MAPPO's
-agent-specific global state) and values the team reward, or with `reward="agent"` agent i's
-own reward (its returns cut where it is caught: `onpolicy.rewards`). Along the learner's
-trajectories,
+Reference: Yu et al. 2022, "The Surprising Effectiveness of PPO in Cooperative Multi-Agent
+Games"; code marlbenchmark/on-policy (algorithms/r_mappo/r_mappo.py, rMAPPOPolicy.py,
+utils/valuenorm.py), whose defaults these are. IPPO is the same algorithm with the value on
+the agent's own observation (`value_input="obs"`; de Witt et al. 2020, "Is Independent
+Learning All You Need in the StarCraft Multi-Agent Challenge?"; in the authors' code
+`use_centralized_V False`).
 
-    A, R = GAE(reward, V_φ(s_t, o_i), V_φ(s′_t, o′_i)),   λ = `gae_lambda`
+Policy: π_θ(·|o_i) = N(μ_θ(o_i), diag σ²), σ = exp(log σ) a learnt state-independent vector
+(from 0), one network shared by every agent of both camps; the raw sample goes to the env,
+which clips it to [-1, 1], and its own log-probability enters the ratio. The greedy policy is
+the mean, clipped. Value: V_φ(x_i) of the team reward, x_i the agent-specific global state
+(`agent_state`: every UAV's global features re-centred on agent i, agent i's observation and
+one-hot index, the episode clock; a UAV not alive reads zeros but for its index and the clock:
+death masking) or, for IPPO, [o_i, τ]. Along the learner's trajectories (whole episodes,
+`onpolicy`),
 
-(`onpolicy.gae`; the advantages normalised over the phase's alive agents), and for
-`num_epochs` passes of `num_minibatches` minibatches one Adam step descends
+    A, R = GAE(r, V(x_t), V(x′_t)),   γ 0.99, λ 0.95,
 
-    −min(ρ A, clip(ρ, 1 − ε, 1 + ε) A) + c_v (V_φ − R)² − c_H H(π_θ) + c_μ μ_θ²,
-    ρ = π_θ(a|o) / π_old(a|o),
+with V denormalised by ValueNorm (a running mean and variance of the returns, β 0.99999);
+advantages normalised over the phase's alive agents. For `num_epochs` (15) passes of
+`num_minibatches` (1) minibatches, the actor takes an Adam step (5e-4, ε 1e-5, clip 10) on
 
-π_old the policy that collected the phase, ε `clip_eps`, c_μ `action_l2` on the Gaussian's
-pre-tanh mean, averaged over the alive agents. The
-entropy of a squashed Gaussian has no closed form; H is its Gaussian's (up to the squashing's
-Jacobian, which does not depend on σ).
+    −mean_alive min(ρ A, clip(ρ, 1 ± 0.2) A) − 0.01 mean_alive H(π_θ),   ρ = π_θ(a|o) / π_old(a|o),
 
-Two bounds keep the ratio finite. log σ is clipped to `LOG_STD_RANGE`, and log ρ to ±`MAX_LOG_RATIO`
-(its gradient is zero beyond, where the clipped objective gives none anyway). Without them a
-run of the defaults diverged after 1.6M env steps of 15v15: σ shrank and the policy's means
-saturated the tanh, where the env's actions, rounded to ±1 in float32, are read at the edge of
-(−1, 1), far from the sample they came from; ρ overflowed.
+and the critic an Adam step of its own on value_coef · mean max(huber(R̂ − V), huber(R̂ −
+V_clip)), R̂ the normalised returns (ValueNorm updated on the minibatch's first), V_clip the
+collecting value ± 0.2, Huber δ 10, every agent's transition included (a dead agent's value
+reads its death-masked input, as in the paper's SMAC runs).
 
-The losses are module-level functions of the policy `pi(params, obs f32[..., obs_dim]) ->
-(distribution, pre-tanh mean)` and the value `value(params, state f32[..., S], obs f32[..., N,
-obs_dim]) -> f32[..., N]`.
+Networks (both): a LayerNorm of the input, hidden layers of 64 with ReLU and LayerNorm,
+orthogonal weights (gain √2; the policy's output 0.01), as the reference's MLP.
+
+Departures, all deliberate: feed-forward networks (the reference's default is recurrent: a
+GRU; its `use_recurrent_policy False` is this); the observation's body-frame features
+(`egocentric`), as every algorithm here; the agent-specific global state is this game's
+analogue of the reference's SMAC form (every UAV's features relative to the agent, its own
+observation and index); the episode clock in the value; the time limit ends the return (the
+reference's default too); one summed log-probability per agent (the reference's Box path
+copies it into every action dimension, scaling the policy loss by the action size); the
+trainer's self-play and exploring starts.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
+from collections.abc import Callable
+from typing import Any, Literal, NamedTuple
 
 import chex
+import distrax
 import jax
 import jax.numpy as jnp
+import optax
 from flax import struct
 
 from jaxswarm.algos import common, networks, onpolicy
 from jaxswarm.algos.base import CRITIC_LOSS, Q_MEAN, TARGET_MEAN, Algorithm, TeamBatch, check_config
 from jaxswarm.algos.common import ACTION_DIM
+from jaxswarm.env import GLOBAL_DIM
 
-LOG_STD_RANGE = (-5.0, 1.0)  # bounds of the policy's log σ
-MAX_LOG_RATIO = 20.0  # |log ρ| beyond which the clipped objective is flat
+VALUE_NORM_BETA, VALUE_NORM_EPS = 0.99999, 1e-5  # on-policy's ValueNorm
 
 
 @dataclasses.dataclass(frozen=True)
 class MAPPOConfig(onpolicy.OnPolicyConfig):
-    """MAPPO: the on-policy hyper-parameters (`critic_hidden` the value network's), then its
-    own.
+    """MAPPO: the on-policy hyper-parameters (`critic_hidden` the value network's) at the
+    reference's defaults, then its own.
 
     Attributes:
-        lr: Adam learning rate of the policy and the value function (one optimiser).
-        clip_eps: ε of the clipped objective.
-        value_coef: weight c_v of the value loss.
+        num_epochs: passes over each collection phase's trajectories.
+        num_minibatches: minibatches per pass (of the phase's env steps).
+        actor_lr: Adam learning rate of the policy.
+        critic_lr: Adam learning rate of the value function.
+        adam_eps: ε of both Adams.
+        clip_eps: ε of the clipped objective, and the value's clip.
+        value_coef: weight of the value loss.
+        huber_delta: δ of the Huber value loss.
+        value_norm: normalise the value's targets by a running mean and variance.
         log_std_init: initial log σ of the policy's Gaussian.
-        action_l2: weight of the L2 penalty on the Gaussian's mean (pre-tanh), as the
-            deterministic actors' `action_l2`: it keeps the means off the tanh's flat ends.
+        value_input: what the value reads: "agent_state" (MAPPO) or "obs" (IPPO).
     """
 
-    grad_clip: float = 0.5
-    num_epochs: int = 4
-    lr: float = 3e-4
+    gamma: float = 0.99
+    critic_hidden: tuple[int, ...] = (64, 64)
+    entropy_coef: float = 0.01
+    num_epochs: int = 15
+    num_minibatches: int = 1
+    actor_lr: float = 5e-4
+    critic_lr: float = 5e-4
+    adam_eps: float = 1e-5
     clip_eps: float = 0.2
-    value_coef: float = 0.5
-    log_std_init: float = -0.5
-    action_l2: float = 1e-3
+    value_coef: float = 1.0
+    huber_delta: float = 10.0
+    value_norm: bool = True
+    log_std_init: float = 0.0
+    value_input: Literal["agent_state", "obs"] = "agent_state"
+
+    section = "mappo"
 
     def __post_init__(self):
         checks = [
-            (self.lr > 0, "lr must be > 0"),
+            (self.num_epochs >= 1, "num_epochs must be >= 1"),
+            (self.num_minibatches >= 1, "num_minibatches must be >= 1"),
+            (self.actor_lr > 0, "actor_lr must be > 0"),
+            (self.critic_lr > 0, "critic_lr must be > 0"),
+            (self.adam_eps > 0, "adam_eps must be > 0"),
             (self.clip_eps > 0, "clip_eps must be > 0"),
             (self.value_coef >= 0, "value_coef must be >= 0"),
-            (self.action_l2 >= 0, "action_l2 must be >= 0"),
+            (self.huber_delta > 0, "huber_delta must be > 0"),
+            (
+                self.value_input in ("agent_state", "obs"),
+                "value_input must be agent_state or obs",
+            ),
         ]
-        check_config(self, "mappo", checks + self.shared_checks())
+        check_config(self, self.section, checks + self.shared_checks())
 
     def build(self, obs_dim: int, state_dim: int, team_size: int) -> Algorithm:
         return make_mappo(self, obs_dim, state_dim, team_size)
 
+    def run_checks(self, env_steps_per_phase: int, max_steps: int) -> list[tuple[bool, str]]:
+        """A phase's env steps are cut into `num_minibatches` minibatches."""
+        del max_steps
+        return [
+            (
+                self.num_minibatches <= env_steps_per_phase,
+                "num_minibatches must be <= the env steps of one collection phase, "
+                f"collect.num_envs * rollout_len = {env_steps_per_phase}",
+            )
+        ]
+
+
+@dataclasses.dataclass(frozen=True)
+class IPPOConfig(MAPPOConfig):
+    """IPPO: MAPPO with the value on the agent's own observation (and the episode clock)."""
+
+    value_input: Literal["agent_state", "obs"] = "obs"
+
+    section = "ippo"
+
+
+@struct.dataclass
+class ValueNorm:
+    """The running statistics of the value's targets (on-policy's `ValueNorm`)."""
+
+    mean: chex.Array  # f32[] debiased by `debias`
+    mean_sq: chex.Array
+    debias: chex.Array
+
 
 @struct.dataclass
 class MAPPOState:
-    params: Any  # {"actor": network, "log_std": f32[2], "value": network}
-    opt: Any
+    actor: Any  # {"mean": network, "log_std": f32[2]}
+    critic: Any
+    actor_opt: Any
+    critic_opt: Any
+    value_norm: ValueNorm
+
+
+def norm_stats(vn: ValueNorm) -> tuple[chex.Array, chex.Array]:
+    """(mean, variance) of the debiased running statistics (variance at least 1e-2)."""
+    debias = jnp.maximum(vn.debias, VALUE_NORM_EPS)
+    mean = vn.mean / debias
+    return mean, jnp.maximum(vn.mean_sq / debias - mean**2, 1e-2)
+
+
+def norm_update(vn: ValueNorm, x: chex.Array) -> ValueNorm:
+    """The statistics after a batch x of targets."""
+    w = VALUE_NORM_BETA
+    return ValueNorm(
+        w * vn.mean + (1 - w) * jnp.mean(x),
+        w * vn.mean_sq + (1 - w) * jnp.mean(x**2),
+        w * vn.debias + (1 - w),
+    )
+
+
+def huber(error: chex.Array, delta: float) -> chex.Array:
+    """e²/2 within ±δ, δ(|e| − δ/2) beyond."""
+    a = jnp.abs(error)
+    return jnp.where(a <= delta, 0.5 * error**2, delta * (a - 0.5 * delta))
+
+
+def agent_state(state: chex.Array, n: int) -> chex.Array:
+    """f32[..., N, S]: the team-centric global state f32[..., S] of every UAV's rows [x, y,
+    sin ψ, cos ψ, v, φ, alive], re-centred on each of the camp's N agents (rows first): every
+    alive UAV's position relative to agent i, in the team's frame."""
+    rows = state.reshape(state.shape[:-1] + (-1, GLOBAL_DIM))  # [..., n_all, 7]
+    own = rows[..., :n, None, :2]  # [..., i, 1, 2]
+    alive = rows[..., None, :, 6:7]  # [..., 1, j, 1]
+    offset = jnp.concatenate([own, jnp.zeros(own.shape[:-1] + (GLOBAL_DIM - 2,))], -1)
+    centred = (rows[..., None, :, :] - offset) * alive  # [..., i, j, 7]
+    return centred.reshape(centred.shape[:-2] + (-1,))
+
+
+def value_inputs(features, batch_state, obs, clock, alive, value_input: str) -> chex.Array:
+    """f32[..., N, ·]: what agent i's value reads, death-masked: [agent_state, o_i, one-hot i,
+    τ] or [o_i, τ] (IPPO), zeros but for the index and the clock where agent i is not alive."""
+    n = alive.shape[-1]
+    feats = features(obs)
+    if value_input == "obs":
+        return networks.with_clock(jnp.where(alive[..., None], feats, 0.0), clock)
+    x = jnp.concatenate([agent_state(batch_state, n), feats], axis=-1)
+    x = jnp.where(alive[..., None], x, 0.0)
+    ids = jnp.broadcast_to(jnp.eye(n), x.shape[:-1] + (n,))
+    return networks.with_clock(jnp.concatenate([x, ids], -1), clock)
 
 
 def clipped_objective(
     log_prob: chex.Array, old_log_prob: chex.Array, advantage: chex.Array, eps: float
 ) -> chex.Array:
-    """PPO's per-sample surrogate min(ρ A, clip(ρ, 1 − ε, 1 + ε) A), ρ = exp(log π − log π_old)
-    with log ρ clipped to ±MAX_LOG_RATIO."""
-    ratio = jnp.exp(jnp.clip(log_prob - old_log_prob, -MAX_LOG_RATIO, MAX_LOG_RATIO))
+    """PPO's per-sample surrogate min(ρ A, clip(ρ, 1 − ε, 1 + ε) A), ρ = exp(log π − log π_old)."""
+    ratio = jnp.exp(log_prob - old_log_prob)
     return jnp.minimum(ratio * advantage, jnp.clip(ratio, 1.0 - eps, 1.0 + eps) * advantage)
 
 
-def phase_data(pi, value, params, batch: TeamBatch, config) -> dict[str, chex.Array]:
+def phase_data(pi, value, state: MAPPOState, batch: TeamBatch, config) -> dict[str, chex.Array]:
     """What the epochs learn from, per transition of the trajectories [T, E] (flattened to
-    [T·E]): observations, states, actions and alive flags, π_old's log-probabilities, the GAE
-    advantages (normalised over the phase's alive agents) and the λ-returns."""
-    v = value(params["value"], batch.state, batch.obs)
-    v_next = value(params["value"], batch.next_state, batch.next_obs)
-    reward, terminated, done = onpolicy.rewards(config.reward, batch)
+    [T·E]): the value's inputs, actions and alive flags, π_old's log-probabilities, the
+    collecting value's (normalised) outputs, the GAE advantages (normalised over the phase's
+    alive agents) and the λ-returns. pi(actor, obs) -> distribution; value(critic, batch,
+    next) -> (inputs, V normalised) at the step or the next one."""
+    mean, var = norm_stats(state.value_norm)
+    denorm = lambda v: v * jnp.sqrt(var) + mean if config.value_norm else v
+    x, v_norm = value(state.critic, batch, False)
+    _, v_next = value(state.critic, batch, True)
+    reward, ends = onpolicy.rewards(config.reward, batch)
     advantage, returns = onpolicy.gae(
-        reward, v, v_next, terminated, done, config.gamma, config.gae_lambda
+        reward, denorm(v_norm), denorm(v_next), ends, ends, config.gamma, config.gae_lambda
     )
-    mean = common.masked_mean(advantage, batch.alive)
-    std = jnp.sqrt(common.masked_mean((advantage - mean) ** 2, batch.alive))
-    old = onpolicy.tanh_gaussian_log_prob(pi(params, batch.obs)[0], batch.actions)
+    a_mean = common.masked_mean(advantage, batch.alive)
+    a_std = jnp.sqrt(common.masked_mean((advantage - a_mean) ** 2, batch.alive))
     data = {
         "obs": batch.obs,
-        "state": batch.state,
+        "value_in": x,
         "actions": batch.actions,
         "alive": batch.alive,
-        "old_log_prob": old,
-        "advantage": (advantage - mean) / (std + 1e-8),
+        "old_log_prob": pi(state.actor, batch.obs).log_prob(batch.actions),
+        "old_value": v_norm,
+        "advantage": (advantage - a_mean) / (a_std + 1e-5),
         "returns": returns,
     }
     return onpolicy.flatten(jax.lax.stop_gradient(data))
 
 
-def loss(pi, value, params, batch: dict[str, chex.Array], config):
-    """(total, (policy loss, value loss, entropy, clip fraction, V)) of a minibatch of
-    `phase_data`: −min(ρ A, clip(ρ) A) + c_v (V − R)² − c_H H + c_μ mean(μ²), each term's
-    mean over alive agents."""
-    dist, mean = pi(params, batch["obs"])
-    log_prob = onpolicy.tanh_gaussian_log_prob(dist, batch["actions"])
+def actor_loss(pi, actor, data: dict[str, chex.Array], config):
+    """(−mean_alive surrogate − c_H mean_alive entropy, (entropy, clip fraction)) of a
+    minibatch of `phase_data`."""
+    dist = pi(actor, data["obs"])
+    log_prob = dist.log_prob(data["actions"])
     surrogate = clipped_objective(
-        log_prob, batch["old_log_prob"], batch["advantage"], config.clip_eps
+        log_prob, data["old_log_prob"], data["advantage"], config.clip_eps
     )
-    v = value(params["value"], batch["state"], batch["obs"])
-    entropy = dist.distribution.entropy()
-    alive = batch["alive"]
-    terms = (
-        -common.masked_mean(surrogate, alive),
-        common.masked_mean((v - batch["returns"]) ** 2, alive),
-        common.masked_mean(entropy, alive),
+    entropy = common.masked_mean(dist.entropy(), data["alive"])
+    loss = -common.masked_mean(surrogate, data["alive"]) - config.entropy_coef * entropy
+    ratio = jnp.exp(log_prob - data["old_log_prob"])
+    clipped = common.masked_mean(jnp.abs(ratio - 1.0) > config.clip_eps, data["alive"])
+    return loss, (entropy, clipped)
+
+
+def critic_loss(v: chex.Array, data: dict[str, chex.Array], targets: chex.Array, config):
+    """value_coef · mean max(huber(R̂ − V), huber(R̂ − V_clip)) over every agent's transition,
+    V f32[M, N] the value's (normalised) outputs, R̂ the (normalised) targets."""
+    old = data["old_value"]
+    clipped = old + jnp.clip(v - old, -config.clip_eps, config.clip_eps)
+    loss = jnp.maximum(
+        huber(targets - v, config.huber_delta), huber(targets - clipped, config.huber_delta)
     )
-    total = terms[0] + config.value_coef * terms[1] - config.entropy_coef * terms[2]
-    total = total + config.action_l2 * jnp.mean(mean**2)
-    clipped = jnp.abs(jnp.exp(log_prob - batch["old_log_prob"]) - 1.0) > config.clip_eps
-    return total, terms + (common.masked_mean(clipped, alive), v)
+    return config.value_coef * jnp.mean(loss)
+
+
+class Networks(NamedTuple):
+    """MAPPO's networks as pure functions: init(key) -> (actor, critic) params; pi(actor, obs
+    f32[..., obs_dim]) -> the policy's Gaussian; mean(actor, obs) -> its mean; v(critic, x)
+    -> V normalised f32[...] of value inputs x (`value_inputs`); value(critic, batch, next) ->
+    (inputs, V) at the step of a TeamBatch (or the next one)."""
+
+    init: Callable[[chex.PRNGKey], tuple[Any, Any]]
+    pi: Callable[[Any, chex.Array], distrax.Distribution]
+    mean: Callable[[Any, chex.Array], chex.Array]
+    v: Callable[[Any, chex.Array], chex.Array]
+    value: Callable[[Any, TeamBatch, bool], tuple[chex.Array, chex.Array]]
+
+
+def mappo_networks(config: MAPPOConfig, obs_dim: int, state_dim: int, team_size: int) -> Networks:
+    """The policy and value networks of `config` (`networks.NormMLP`s)."""
+    n = team_size
+    features, obs_width = networks.obs_features(obs_dim, config.egocentric)
+    value_width = obs_width + 1
+    if config.value_input == "agent_state":
+        value_width += state_dim + n
+
+    def make(key: chex.PRNGKey):
+        key_actor, key_critic = jax.random.split(key)
+        sizes = [obs_width, *config.actor_hidden, ACTION_DIM]
+        actor = networks.NormMLP(sizes, rngs=networks.Rngs(key_actor), out_gain=0.01)
+        sizes = [value_width, *config.critic_hidden, 1]
+        critic = networks.NormMLP(sizes, rngs=networks.Rngs(key_critic))
+        return networks.split(actor), networks.split(critic)
+
+    (actor_def, _), (critic_def, _) = make(jax.random.key(0))
+
+    def init(key):
+        (_, actor), (_, critic) = make(key)
+        log_std = jnp.full(ACTION_DIM, config.log_std_init, jnp.float32)
+        return {"mean": actor, "log_std": log_std}, critic
+
+    def mean(actor, obs):
+        return networks.merge(actor_def, actor["mean"])(features(obs))
+
+    def pi(actor, obs) -> distrax.Distribution:
+        mu = mean(actor, obs)
+        return distrax.MultivariateNormalDiag(mu, jnp.exp(actor["log_std"]) * jnp.ones_like(mu))
+
+    def v(critic, x):
+        return networks.merge(critic_def, critic)(x)[..., 0]
+
+    def value(critic, batch: TeamBatch, next_: bool):
+        if next_:
+            args = (batch.next_state, batch.next_obs, batch.next_clock, batch.next_alive)
+        else:
+            args = (batch.state, batch.obs, batch.clock, batch.alive)
+        x = value_inputs(features, *args, config.value_input)
+        return x, v(critic, x)
+
+    return Networks(init, pi, mean, v, value)
 
 
 def make_mappo(config: MAPPOConfig, obs_dim: int, state_dim: int, team_size: int) -> Algorithm:
-    """MAPPO for camps of `team_size` agents with observations f32[obs_dim] and flattened
-    team-centric global states f32[state_dim]."""
-    features, obs_width = networks.obs_features(obs_dim, config.egocentric)
-
-    def make(key: chex.PRNGKey):
-        rngs = networks.Rngs(key)
-        actor = networks.Actor(
-            obs_dim, config.actor_hidden, ACTION_DIM, rngs=rngs, egocentric=config.egocentric
-        )
-        value = networks.MLP([state_dim + obs_width, *config.critic_hidden, 1], rngs=rngs)
-        return networks.split(actor), networks.split(value)
-
-    (actor_def, _), (value_def, _) = make(jax.random.key(0))
-    tx = common.adam(config.lr, config.grad_clip)
-
-    def squashed(policy_params, mean):
-        return onpolicy.tanh_gaussian(mean, jnp.clip(policy_params["log_std"], *LOG_STD_RANGE))
-
-    def pi(policy_params, obs):
-        """(the squashed Gaussian policy, its pre-tanh mean)."""
-        mean = networks.merge(actor_def, policy_params["actor"])(obs)
-        return squashed(policy_params, mean), mean
-
-    def value(params, state, obs):
-        """V(s, o_i) f32[..., N]."""
-        states = jnp.broadcast_to(state[..., None, :], obs.shape[:-1] + state.shape[-1:])
-        inputs = jnp.concatenate([states, features(obs)], axis=-1)
-        return networks.merge(value_def, params)(inputs)[..., 0]
+    """MAPPO (or IPPO) for camps of `team_size` agents with observations f32[obs_dim] and
+    flattened team-centric global states f32[state_dim]."""
+    nets = mappo_networks(config, obs_dim, state_dim, team_size)
+    adam = lambda lr: optax.chain(
+        optax.clip_by_global_norm(config.grad_clip), optax.adam(lr, eps=config.adam_eps)
+    )
+    actor_tx, critic_tx = adam(config.actor_lr), adam(config.critic_lr)
 
     def init(key: chex.PRNGKey) -> MAPPOState:
-        (_, actor), (_, value_params) = make(key)
-        log_std = jnp.full(ACTION_DIM, config.log_std_init, jnp.float32)
-        params = {"actor": actor, "log_std": log_std, "value": value_params}
-        return MAPPOState(params, tx.init(params))
+        actor, critic = nets.init(key)
+        zero = jnp.zeros((), jnp.float32)
+        vn = ValueNorm(zero, zero, zero)
+        return MAPPOState(actor, critic, actor_tx.init(actor), critic_tx.init(critic), vn)
 
-    def policy_params(state: MAPPOState):
-        return {"actor": state.params["actor"], "log_std": state.params["log_std"]}
-
-    def policy(policy_params, obs: chex.Array, key: chex.PRNGKey) -> chex.Array:
+    def policy(actor, obs: chex.Array, key: chex.PRNGKey) -> chex.Array:
         del key
-        return jnp.tanh(networks.merge(actor_def, policy_params["actor"])(obs))
+        return jnp.clip(nets.mean(actor, obs), -1.0, 1.0)
 
-    def act(policy_params, obs: chex.Array, key: chex.PRNGKey, progress: chex.Array):
+    def act(actor, obs: chex.Array, key: chex.PRNGKey, progress: chex.Array):
         del progress
-        return pi(policy_params, obs)[0].sample(seed=key)
+        return nets.pi(actor, obs).sample(seed=key)
 
-    def step(state: MAPPOState, batch):
-        bound = lambda params: loss(pi, value, params, batch, config)
-        (_, aux), grads = jax.value_and_grad(bound, has_aux=True)(state.params)
-        params, opt = common.apply(tx, grads, state.opt, state.params)
-        loss_a, loss_v, entropy, clip_fraction, v = aux
+    def step(state: MAPPOState, data):
+        if config.value_norm:
+            vn = norm_update(state.value_norm, data["returns"])
+            mean, var = norm_stats(vn)
+            targets = (data["returns"] - mean) / jnp.sqrt(var)
+        else:
+            vn, targets = state.value_norm, data["returns"]
+        bound = lambda actor: actor_loss(nets.pi, actor, data, config)
+        (loss_a, (entropy, clipped)), grads = jax.value_and_grad(bound, has_aux=True)(state.actor)
+        actor, actor_opt = common.apply(actor_tx, grads, state.actor_opt, state.actor)
+
+        def bound(critic):
+            v = nets.v(critic, data["value_in"])
+            return critic_loss(v, data, targets, config), v
+
+        (loss_v, v), grads = jax.value_and_grad(bound, has_aux=True)(state.critic)
+        critic, critic_opt = common.apply(critic_tx, grads, state.critic_opt, state.critic)
+        mean, var = norm_stats(vn)
+        v_raw = v * jnp.sqrt(var) + mean if config.value_norm else v
         metrics = {
             "actor_loss": loss_a,
             CRITIC_LOSS: loss_v,
             "entropy": entropy,
-            "clip_fraction": clip_fraction,
-            Q_MEAN: common.masked_mean(v, batch["alive"]),
-            TARGET_MEAN: common.masked_mean(batch["returns"], batch["alive"]),
+            "clip_fraction": clipped,
+            Q_MEAN: common.masked_mean(v_raw, data["alive"]),
+            TARGET_MEAN: common.masked_mean(data["returns"], data["alive"]),
         }
-        return MAPPOState(params, opt), metrics
+        return MAPPOState(actor, critic, actor_opt, critic_opt, vn), metrics
 
-    def update(state: MAPPOState, batch: TeamBatch, key: chex.PRNGKey):
-        data = phase_data(pi, value, state.params, batch, config)
+    def update(state: MAPPOState, batch: TeamBatch, key: chex.PRNGKey, progress):
+        del progress
+        data = phase_data(nets.pi, nets.value, state, batch, config)
         state, metrics = onpolicy.minibatch_epochs(
             key, data, config.num_epochs, config.num_minibatches, step, state
         )
         return state, metrics, None
 
-    return Algorithm(init, act, update, policy, policy_params, on_policy=True)
+    return Algorithm(init, act, update, policy, lambda state: state.actor, on_policy=True)

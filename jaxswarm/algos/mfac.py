@@ -1,10 +1,11 @@
 """MFAC: mean-field actor-critic (Yang et al. 2018), the continuous-action form (docs/model.md
 §2.5).
 
-Each agent i has its own value Q_φ(o_i, a_i, ā_{-i}), ā_{-i} the mean action of its alive
-teammates, learnt from its own reward (one network shared by every agent of both camps):
+Each agent i has its own value Q_φ(o_i, a_i, ā_{-i}, τ), ā_{-i} the mean action of its alive
+teammates and τ the episode clock, learnt from its own reward (one network shared by every
+agent of both camps):
 
-    y_i = r_i + γ (1 − terminated) alive′_i Q_φ̄(o′_i, μ_θ̄(o′_i), ā′_{-i}),
+    y_i = r_i + γ (1 − terminated) alive′_i Q_φ̄(o′_i, μ_θ̄(o′_i), ā′_{-i}, τ′),
 
 ā′_{-i} the mean target-actor action of the teammates alive after the step; a UAV removed in
 the step has no future. The deterministic actor maximises Q_φ(o_i, μ_θ(o_i), ā_{-i}) with the
@@ -14,8 +15,17 @@ Unlike SMFMARL it assigns credit by giving each agent only its own reward: no te
 coalitions. It is the "mean field" half of the method, and the baseline that shows whether a
 learning problem lies in the trainer or in the team credit signal.
 
+Reference: Yang et al. 2018, "Mean Field Multi-Agent Reinforcement Learning"; code mlii/mfrl
+(examples/battle_model/algo/ac.py). Departures, all deliberate: mfrl's MF-AC is on-policy
+(A2C-like: a categorical actor on o_i alone, a state value V(o_i, ā) of the team's mean
+previous-step one-hot action, one full-batch step an episode, value and entropy weights 0.1
+and 0.08); this is its off-policy continuous-action form, a deterministic actor (DDPG) with
+an action value Q(o_i, a_i, ā_{-i}) of the alive teammates' current actions, on the replay
+buffer and the actor-critic recipe every deterministic actor here shares (twin critics,
+target smoothing, Gaussian exploration); the value reads the episode clock.
+
 The losses are module-level functions of a value function `q(params, obs f32[..., N, obs_dim],
-actions f32[..., N, 2], mean_others f32[..., N, 2]) -> f32[..., N]`.
+actions f32[..., N, 2], mean_others f32[..., N, 2], clock f32[...]) -> f32[..., N]`.
 """
 
 from __future__ import annotations
@@ -31,7 +41,7 @@ from jaxswarm.algos import common, networks
 from jaxswarm.algos.base import Algorithm, TeamBatch, check_config
 from jaxswarm.algos.common import ACTION_DIM
 
-QFn = Callable[[chex.ArrayTree, chex.Array, chex.Array, chex.Array], chex.Array]
+QFn = Callable[[chex.ArrayTree, chex.Array, chex.Array, chex.Array, chex.Array], chex.Array]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -57,13 +67,13 @@ def others_mean(actions: chex.Array, alive: chex.Array) -> chex.Array:
 def targets(
     q: QFn, critics_target, next_actions: chex.Array, batch: TeamBatch, gamma: float
 ) -> chex.Array:
-    """y f32[B, N]: y_i = r_i + γ (1 − terminated) alive′_i min_c Q̄_c(o′_i, a′_i, ā′_{-i}).
+    """y f32[B, N]: y_i = r_i + γ (1 − terminated) alive′_i min_c Q̄_c(o′_i, a′_i, ā′_{-i}, τ′).
 
     critics_target: the target critics' params, stacked [C]; next_actions f32[B, N, 2]: the
     target actor's actions at o′ (smoothed)."""
     mean_next = others_mean(next_actions, batch.next_alive)
-    q_next = jax.vmap(q, in_axes=(0, None, None, None))(
-        critics_target, batch.next_obs, next_actions, mean_next
+    q_next = jax.vmap(q, in_axes=(0, None, None, None, None))(
+        critics_target, batch.next_obs, next_actions, mean_next, batch.next_clock
     )
     keep = (1.0 - batch.terminated)[:, None] * batch.next_alive
     return jax.lax.stop_gradient(batch.agent_reward + gamma * keep * jnp.min(q_next, axis=0))
@@ -75,7 +85,8 @@ def critic_loss(q: QFn, critics, batch: TeamBatch, y: chex.Array) -> tuple[chex.
     alive = batch.alive.astype(jnp.float32)
     weights = batch.weights[:, None] * alive
     mean_now = others_mean(batch.actions, batch.alive)
-    pred = jax.vmap(q, in_axes=(0, None, None, None))(critics, batch.obs, batch.actions, mean_now)
+    args = (batch.obs, batch.actions, mean_now, batch.clock)
+    pred = jax.vmap(q, in_axes=(0, None, None, None, None))(critics, *args)
     loss = jnp.sum(weights * (pred - y) ** 2) / jnp.maximum(jnp.sum(alive), 1.0)
     return loss, pred[0]
 
@@ -84,7 +95,7 @@ def actor_objective(q: QFn, critic, batch: TeamBatch, actions: chex.Array) -> ch
     """f32[]: the mean over alive agents of Q(o_i, a_i, ā_{-i}) with each agent's action from
     `actions` f32[B, N, 2] (the actor's) and ā_{-i} of the buffer's."""
     mean_now = others_mean(batch.actions, batch.alive)
-    return common.masked_mean(q(critic, batch.obs, actions, mean_now), batch.alive)
+    return common.masked_mean(q(critic, batch.obs, actions, mean_now, batch.clock), batch.alive)
 
 
 def make_mfac(config: MFACConfig, obs_dim: int, state_dim: int, team_size: int) -> Algorithm:
@@ -94,16 +105,17 @@ def make_mfac(config: MFACConfig, obs_dim: int, state_dim: int, team_size: int) 
     features, width = networks.obs_features(obs_dim, config.egocentric)
 
     def make_critic(key: chex.PRNGKey) -> networks.MLP:
-        sizes = [width + 2 * ACTION_DIM, *config.critic_hidden, 1]
+        sizes = [width + 2 * ACTION_DIM + 1, *config.critic_hidden, 1]
         return networks.MLP(sizes, rngs=networks.Rngs(key))
 
     parts = common.parts(config, obs_dim, make_critic)
 
-    def q(params, obs, actions, mean_others):
+    def q(params, obs, actions, mean_others, clock):
         x = jnp.concatenate([features(obs), actions, mean_others], axis=-1)
-        return parts.merge(params)(x)[..., 0]
+        return parts.merge(params)(networks.with_clock(x, clock))[..., 0]
 
-    def update(state: common.ActorCriticState, batch: TeamBatch, key: chex.PRNGKey):
+    def update(state: common.ActorCriticState, batch: TeamBatch, key: chex.PRNGKey, progress):
+        del progress
         a_next = parts.actor.policy(state.actor_target, batch.next_obs, None)
         a_next = common.smooth_targets(a_next, key, config.target_noise)
         y = targets(q, state.critic_target, a_next, batch, config.gamma)

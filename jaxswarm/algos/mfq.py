@@ -1,19 +1,32 @@
 """MFQ: mean-field Q-learning (Yang et al. 2018) on the discrete action grid (docs/model.md §2.5).
 
-Each agent's Q_φ(o_i, ·, ā_{-i}) over the nine grid actions takes ā_{-i} f32[9], the mean
-one-hot action of its alive teammates (one network shared by every agent of both camps), and is
-learnt from the agent's own reward:
+Each agent's Q_φ(o_i, ·, ā_{-i}, τ) over the nine grid actions takes ā_{-i} f32[9], the mean
+one-hot action of its alive teammates, and the episode clock τ (one network shared by every
+agent of both camps), and is learnt from the agent's own reward:
 
-    y_i = r_i + γ (1 − terminated) alive′_i Σ_a π̄(a | o′_i) Q_φ̄(o′_i, a, ā′_{-i}),
+    y_i = r_i + γ (1 − terminated) alive′_i Σ_a π̄(a | o′_i) Q_φ̄(o′_i, a, ā′_{-i}, τ′),
 
 π̄ the Boltzmann policy softmax(Q_φ̄ / temperature) and ā′_{-i} the mean of the alive
-teammates' next Boltzmann policies given the step's mean field. The policy is Boltzmann in
-`act` and greedy in `policy`; both get each agent's ā_{-i} from the teammates' Boltzmann
-policies at the uniform mean field (a policy sees observations only, so it averages every
-teammate, alive or not).
+teammates' next Boltzmann policies given the step's mean field. The clock enters as a term
+that does not depend on the action, Q = A_φ(o_i, a, ā_{-i}) + b_φ(o_i, ā_{-i}, τ), so the
+policies (softmax and argmax over a, of A alone) read observations only. The policy is
+Boltzmann in `act` and greedy in `policy`; both get each agent's ā_{-i} from the teammates'
+Boltzmann policies at the uniform mean field (a policy sees observations only, so it averages
+every teammate, alive or not).
+
+Reference: Yang et al. 2018, "Mean Field Multi-Agent Reinforcement Learning"; code mlii/mfrl
+(examples/battle_model/algo/q_learning.py, base.py). Departures, all deliberate: the paper's
+target (the Boltzmann expectation above), where mfrl's code takes a double-DQN target; the
+mean field of the alive teammates' actions at the same step, without agent i (mfrl: the whole
+team's previous-step one-hot mean, the same for every agent); Boltzmann acting at temperature
+0.1 (mfrl's code acts greedily: its temperature is fixed when its graph is built); the clock
+term; transitions of agents removed in the step kept, with no future (mfrl masks them out);
+the observation's body-frame features and an MLP in place of MAgent's convolutional view;
+mfrl's lr 1e-4, batch 64 and buffer 80k against the shared trainer's 5e-4, 64 and 500k.
 
 The losses are module-level functions of the network `q_values(params, obs f32[..., N,
-obs_dim], mean_field f32[..., N, 9]) -> f32[..., N, 9]`.
+obs_dim], mean_field f32[..., N, 9], clock f32[...] or None) -> f32[..., N, 9]` (None: A alone,
+what the policies read).
 """
 
 from __future__ import annotations
@@ -64,11 +77,10 @@ def targets(q_values, target, batch: TeamBatch, gamma: float, temperature: float
     """y f32[B, N]: y_i = r_i + γ (1 − terminated) alive′_i Σ_a π̄(a|o′_i) Q̄(o′_i, a, ā′_{-i}),
     π̄ Boltzmann of the target network and ā′_{-i} the mean of the alive teammates' next
     Boltzmann policies given the step's mean field."""
-    teammates_next = boltzmann(
-        q_values(target, batch.next_obs, buffer_mean_field(batch)), temperature
-    )
+    now = buffer_mean_field(batch)
+    teammates_next = boltzmann(q_values(target, batch.next_obs, now), temperature)
     mean_next = others_mean(teammates_next, batch.next_alive)
-    q_next = q_values(target, batch.next_obs, mean_next)
+    q_next = q_values(target, batch.next_obs, mean_next, batch.next_clock)
     v_next = jnp.sum(boltzmann(q_next, temperature) * q_next, axis=-1)
     keep = (1.0 - batch.terminated)[:, None] * batch.next_alive
     return jax.lax.stop_gradient(batch.agent_reward + gamma * keep * v_next)
@@ -79,7 +91,8 @@ def loss(q_values, params, batch: TeamBatch, y: chex.Array) -> tuple[chex.Array,
     buffer's grid actions."""
     alive = batch.alive.astype(jnp.float32)
     index = discrete.to_index(batch.actions)
-    q = discrete.taken(q_values(params, batch.obs, buffer_mean_field(batch)), index)
+    q_all = q_values(params, batch.obs, buffer_mean_field(batch), batch.clock)
+    q = discrete.taken(q_all, index)
     weights = batch.weights[:, None] * alive
     return jnp.sum(weights * (q - y) ** 2) / jnp.maximum(jnp.sum(alive), 1.0), q
 
@@ -90,17 +103,22 @@ def make_mfq(config: MFQConfig, obs_dim: int, state_dim: int, team_size: int) ->
     del state_dim, team_size
     features, width = networks.obs_features(obs_dim, config.egocentric)
 
-    def make(key: chex.PRNGKey) -> networks.MLP:
-        sizes = [width + NUM_ACTIONS, *config.hidden, NUM_ACTIONS]
-        return networks.MLP(sizes, rngs=networks.Rngs(key))
+    def make(key: chex.PRNGKey):
+        rngs = networks.Rngs(key)
+        a = networks.MLP([width + NUM_ACTIONS, *config.hidden, NUM_ACTIONS], rngs=rngs)
+        b = networks.MLP([width + NUM_ACTIONS + 1, *config.hidden, 1], rngs=rngs)
+        return networks.split(a), networks.split(b)
 
-    q_def, _ = networks.split(make(jax.random.key(0)))
+    (a_def, _), (b_def, _) = make(jax.random.key(0))
     tx = common.adam(config.lr, config.grad_clip)
 
-    def q_values(params, obs, mean_field):
-        """Q_φ(o, ·, ā) f32[..., 9] for ā f32[..., 9]."""
+    def q_values(params, obs, mean_field, clock=None):
+        """A_φ(o, ·, ā) f32[..., 9] for ā f32[..., 9], plus b_φ(o, ā, τ) with a clock."""
         x = jnp.concatenate([features(obs), mean_field], axis=-1)
-        return networks.merge(q_def, params)(x)
+        a = networks.merge(a_def, params["a"])(x)
+        if clock is None:
+            return a
+        return a + networks.merge(b_def, params["b"])(networks.with_clock(x, clock))
 
     def acting_q(params, obs):
         """Q at each agent's ā_{-i}: the mean of its teammates' Boltzmann policies at the
@@ -111,7 +129,8 @@ def make_mfq(config: MFQConfig, obs_dim: int, state_dim: int, team_size: int) ->
         return q_values(params, obs, others_mean(teammates, everyone))
 
     def init(key: chex.PRNGKey) -> discrete.ValueState:
-        return discrete.init_state(networks.split(make(key))[1], tx)
+        (_, a), (_, b) = make(key)
+        return discrete.init_state({"a": a, "b": b}, tx)
 
     def policy(params, obs: chex.Array, key: chex.PRNGKey) -> chex.Array:
         del key
@@ -122,8 +141,8 @@ def make_mfq(config: MFQConfig, obs_dim: int, state_dim: int, team_size: int) ->
         logits = acting_q(params, obs) / config.temperature
         return discrete.to_action(jax.random.categorical(key, logits))
 
-    def update(state: discrete.ValueState, batch: TeamBatch, key: chex.PRNGKey):
-        del key
+    def update(state: discrete.ValueState, batch: TeamBatch, key: chex.PRNGKey, progress):
+        del key, progress
         y = targets(q_values, state.target, batch, config.gamma, config.temperature)
         bound = lambda params: loss(q_values, params, batch, y)
         state, loss_q, q = discrete.value_step(tx, state, bound, config.tau)

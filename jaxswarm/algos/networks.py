@@ -18,6 +18,7 @@ from jaxswarm.env.observation import body_frame, body_frame_dim
 
 __all__ = [
     "MLP",
+    "NormMLP",
     "Actor",
     "MeanFieldCritic",
     "MemberCritic",
@@ -25,6 +26,7 @@ __all__ = [
     "QMixer",
     "Rngs",
     "obs_features",
+    "with_clock",
     "split",
     "merge",
 ]
@@ -45,6 +47,35 @@ class MLP(nnx.Module):
         for layer in self.layers[:-1]:
             x = jax.nn.relu(layer(x))
         return self.layers[-1](x)
+
+
+def with_clock(x: chex.Array, clock: chex.Array) -> chex.Array:
+    """x f32[..., d] with the episode clock f32[p] (a prefix of x's leading axes, e.g. [B]
+    against [B, N, d]) appended as its last feature: f32[..., d + 1]."""
+    clock = clock.reshape(clock.shape + (1,) * (x.ndim - clock.ndim))
+    return jnp.concatenate([x, jnp.broadcast_to(clock, x.shape[:-1] + (1,))], axis=-1)
+
+
+class NormMLP(nnx.Module):
+    """The MAPPO authors' MLP (marlbenchmark/on-policy `MLPBase`): a LayerNorm of the input,
+    then for each hidden width a dense layer, ReLU and a LayerNorm, then a dense output layer;
+    orthogonal weights (gain √2 for the hidden layers, `out_gain` for the output), zero
+    biases."""
+
+    def __init__(self, sizes: Sequence[int], *, rngs: nnx.Rngs, out_gain: float = 1.0):
+        ortho = nnx.initializers.orthogonal
+        hidden = nnx.initializers.orthogonal(scale=jnp.sqrt(2.0))
+        self.norm_in = nnx.LayerNorm(sizes[0], epsilon=1e-5, rngs=rngs)
+        pairs = list(zip(sizes[:-2], sizes[1:-1]))
+        self.layers = nnx.List([nnx.Linear(a, b, kernel_init=hidden, rngs=rngs) for a, b in pairs])
+        self.norms = nnx.List([nnx.LayerNorm(b, epsilon=1e-5, rngs=rngs) for _, b in pairs])
+        self.out = nnx.Linear(sizes[-2], sizes[-1], kernel_init=ortho(scale=out_gain), rngs=rngs)
+
+    def __call__(self, x: chex.Array) -> chex.Array:
+        x = self.norm_in(x)
+        for layer, norm in zip(self.layers, self.norms):
+            x = norm(jax.nn.relu(layer(x)))
+        return self.out(x)
 
 
 def obs_features(obs_dim: int, egocentric: bool):
@@ -135,10 +166,10 @@ class MeanFieldCritic(nnx.Module):
 
 
 class MemberCritic(nnx.Module):
-    """A coalition member's own value q(o_j, a_j, m, c) = out(relu(P(o_j, a_j) + M(m, c))),
-    m the coalition's mean action f32[action_dim] and c its size fraction (the agent-view
-    critic of `jaxswarm.algos.smfmarl_agent`). P runs once per agent, the linear M once per
-    coalition, so a (coalition, member) pair costs O(head_width)."""
+    """A coalition member's own value q(o_j, a_j, m, c) = out(relu(P(o_j, a_j, τ) + M(m, c))),
+    m the coalition's mean action f32[action_dim], c its size fraction and τ the episode clock
+    (the agent-view critic of `jaxswarm.algos.smfmarl_agent`). P runs once per agent, the
+    linear M once per coalition, so a (coalition, member) pair costs O(head_width)."""
 
     def __init__(
         self,
@@ -152,14 +183,15 @@ class MemberCritic(nnx.Module):
     ):
         self.egocentric = egocentric
         width = body_frame_dim(obs_dim) if egocentric else obs_dim
-        self.member = MLP([width + action_dim, *hidden, head_width], rngs=rngs)
+        self.member = MLP([width + action_dim + 1, *hidden, head_width], rngs=rngs)
         self.field = nnx.Linear(action_dim + 1, head_width, use_bias=False, rngs=rngs)
         self.out = nnx.Linear(head_width, 1, rngs=rngs)
 
-    def members(self, obs: chex.Array, actions: chex.Array) -> chex.Array:
-        """P f32[..., head_width] of each agent's observation and action."""
+    def members(self, obs: chex.Array, actions: chex.Array, clock: chex.Array) -> chex.Array:
+        """P f32[..., head_width] of each agent's observation and action f32[..., N, ·] at
+        the clock f32[...]."""
         obs = body_frame(obs) if self.egocentric else obs
-        return self.member(jnp.concatenate([obs, actions], axis=-1))
+        return self.member(with_clock(jnp.concatenate([obs, actions], axis=-1), clock))
 
     def field_term(self, mean: chex.Array, frac: chex.Array) -> chex.Array:
         return self.field(jnp.concatenate([mean, frac[..., None]], axis=-1))
@@ -169,38 +201,45 @@ class MemberCritic(nnx.Module):
 
 
 class MarginalCritic(nnx.Module):
-    """SQDDPG's approximate marginal contribution Φ̂(s, a_C, i): an MLP on the concatenation
-    [s, joint action masked to the coalition C ∪ {i} (zeros outside it), one-hot i].
+    """SQDDPG's approximate marginal contribution Φ̂(o_1..o_N, τ, a_C, i) (Wang et al. 2020):
+    an MLP on the team's observations, the episode clock, the joint action masked to the
+    coalition C ∪ {i} in agent-id slots (zeros outside it) with one membership flag a slot (a
+    zero is a real continuous action here), and one-hot i (one network for every agent).
 
-    Its first layer is written as the sum of its state part, `encode(s)` once per state, and
-    its (joint action, id) part once per (coalition, agent); the input, and the cost per
-    coalition, grow with the team.
+    Its first layer is written as the sum of its observations part, `encode` once per state,
+    and its (joint action, membership, id) part once per (coalition, agent); the input, and
+    the cost per coalition, grow with the team.
 
-    Shapes: s f32[..., state_dim] -> z f32[..., hidden[0]]; contribution(z, joint f32[..., N,
-    action_dim], agent f32[..., N]) -> f32[...]; z broadcasts against the coalition axes.
+    Shapes: team f32[..., N·obs_width + 1] -> z f32[..., hidden[0]]; contribution(z, joint
+    f32[..., N, action_dim], members f32[..., N], agent f32[..., N]) -> f32[...]; z broadcasts
+    against the coalition axes.
     """
 
     def __init__(
         self,
-        state_dim: int,
+        team_dim: int,
         team_size: int,
         hidden: Sequence[int],
         action_dim: int,
         *,
         rngs: nnx.Rngs,
     ):
-        self.state_in = nnx.Linear(state_dim, hidden[0], rngs=rngs)
-        joint_dim = team_size * (action_dim + 1)
+        self.state_in = nnx.Linear(team_dim, hidden[0], rngs=rngs)
+        joint_dim = team_size * (action_dim + 2)
         self.joint_in = nnx.Linear(joint_dim, hidden[0], use_bias=False, rngs=rngs)
         self.rest = MLP([*hidden, 1], rngs=rngs)
 
-    def encode(self, state: chex.Array) -> chex.Array:
-        return self.state_in(state)
+    def encode(self, team: chex.Array) -> chex.Array:
+        return self.state_in(team)
 
-    def contribution(self, z: chex.Array, joint: chex.Array, agent: chex.Array) -> chex.Array:
+    def contribution(
+        self, z: chex.Array, joint: chex.Array, members: chex.Array, agent: chex.Array
+    ) -> chex.Array:
         joint = joint.reshape(joint.shape[:-2] + (-1,))
-        agent = jnp.broadcast_to(agent, joint.shape[:-1] + agent.shape[-1:])
-        x = jnp.concatenate([joint, agent], axis=-1)
+        lead = joint.shape[:-1]
+        members = jnp.broadcast_to(members, lead + members.shape[-1:])
+        agent = jnp.broadcast_to(agent, lead + agent.shape[-1:])
+        x = jnp.concatenate([joint, members, agent], axis=-1)
         return self.rest(jax.nn.relu(z + self.joint_in(x)))[..., 0]
 
 

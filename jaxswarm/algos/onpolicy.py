@@ -1,9 +1,12 @@
-"""What the on-policy algorithms share (COMA, MAPPO): returns along the learner's trajectories
-(GAE), shuffled minibatch epochs, and the stochastic policies they sample (distrax).
+"""What the on-policy algorithms share (COMA, MAPPO, IPPO): whole-episode collection phases,
+returns along the learner's trajectories (GAE), shuffled minibatch epochs, and the masked
+statistics they take over alive agents.
 
 An on-policy update gets the learner's trajectories of one collection phase, time-major
 TeamBatch [T, E, ...] (`jaxswarm.algos.base`): T steps of E envs, the policy that collected
-them being the one the update starts from.
+them being the one the update starts from. A phase is at least one episode long (`rollout_len`
+0: `max_steps` steps) and the envs' episode clocks are staggered (`jaxswarm.training.train`),
+so every update sees every phase of the game, from the approach to the outcome.
 """
 
 from __future__ import annotations
@@ -13,13 +16,10 @@ from collections.abc import Callable
 from typing import Any, Literal
 
 import chex
-import distrax
 import jax
 import jax.numpy as jnp
 
 from jaxswarm.algos.base import AlgorithmConfig, TeamBatch
-
-LOG_PROB_EDGE = 1e-6  # tanh-Gaussian actions are read inside (-1, 1) by this margin
 
 
 @dataclasses.dataclass(frozen=True)
@@ -32,12 +32,12 @@ class OnPolicyConfig(AlgorithmConfig):
         grad_clip: global-norm clip of each gradient.
         actor_hidden: widths of the policy network's hidden layers.
         critic_hidden: widths of the critic's (value function's) hidden layers.
-        egocentric: the policy and the critic's observation input read `networks.body_frame(o)`.
+        egocentric: the policy and the critic's observation input read `body_frame(o)`.
         entropy_coef: weight of the policy's entropy in its objective.
-        num_epochs: passes over each collection phase's trajectories.
-        num_minibatches: minibatches per pass (of the phase's env steps).
         reward: what the returns follow: "team", the camp's reward shared by its agents, or
             "agent", each agent's own (`rewards`).
+        rollout_len: steps per env of a collection phase, one update each (0: one episode,
+            `env.max_steps`); it replaces `collect.rollout_len`.
     """
 
     gamma: float = 0.95
@@ -47,9 +47,8 @@ class OnPolicyConfig(AlgorithmConfig):
     critic_hidden: tuple[int, ...] = (128, 128)
     egocentric: bool = True
     entropy_coef: float = 0.0
-    num_epochs: int = 1
-    num_minibatches: int = 4
     reward: Literal["team", "agent"] = "team"
+    rollout_len: int = 0
 
     def shared_checks(self) -> list[tuple[bool, str]]:
         """The (ok, message) checks of these fields, for a subclass's `check_config`."""
@@ -60,20 +59,13 @@ class OnPolicyConfig(AlgorithmConfig):
             (min(self.actor_hidden, default=0) >= 1, "actor_hidden must be positive widths"),
             (min(self.critic_hidden, default=0) >= 1, "critic_hidden must be positive widths"),
             (self.entropy_coef >= 0, "entropy_coef must be >= 0"),
-            (self.num_epochs >= 1, "num_epochs must be >= 1"),
-            (self.num_minibatches >= 1, "num_minibatches must be >= 1"),
             (self.reward in ("team", "agent"), "reward must be 'team' or 'agent'"),
+            (self.rollout_len >= 0, "rollout_len must be >= 0 (0: one episode)"),
         ]
 
-    def run_checks(self, env_steps_per_phase: int) -> list[tuple[bool, str]]:
-        """A phase's env steps are cut into `num_minibatches` minibatches."""
-        return [
-            (
-                self.num_minibatches <= env_steps_per_phase,
-                "num_minibatches must be <= the env steps of one collection phase, "
-                f"collect.num_envs * collect.rollout_len = {env_steps_per_phase}",
-            )
-        ]
+    def rollout_steps(self, collect_rollout_len: int, max_steps: int) -> int:
+        del collect_rollout_len
+        return self.rollout_len or max_steps
 
 
 def _like(x: chex.Array, ref: chex.Array) -> chex.Array:
@@ -113,17 +105,14 @@ def gae(
     return advantages, advantages + value
 
 
-def rewards(
-    reward: Literal["team", "agent"], batch: TeamBatch
-) -> tuple[chex.Array, chex.Array, chex.Array]:
-    """(reward, terminated, done) for `gae` along trajectories: "team", the camp's f32[T, E];
-    "agent", each agent's own f32[T, E, N], its episode ending with the camp's or where the
-    agent is caught (next_alive false), with no bootstrap from a caught agent."""
+def rewards(reward: Literal["team", "agent"], batch: TeamBatch) -> tuple[chex.Array, chex.Array]:
+    """(reward, end) for `gae` along trajectories: "team", the camp's f32[T, E] and its
+    episodes' ends; "agent", each agent's own f32[T, E, N], its return ending with the camp's
+    episode or where the agent is caught (next_alive false)."""
     if reward == "team":
-        return batch.reward, batch.terminated, batch.done
+        return batch.reward, batch.terminated
     caught = 1.0 - batch.next_alive.astype(jnp.float32)
-    ends = (jnp.maximum(x[..., None], caught) for x in (batch.terminated, batch.done))
-    return (batch.agent_reward, *ends)
+    return batch.agent_reward, jnp.maximum(batch.terminated[..., None], caught)
 
 
 def flatten(batch: Any) -> Any:
@@ -153,17 +142,3 @@ def minibatch_epochs(
 
     carry, metrics = jax.lax.scan(epoch, carry, jax.random.split(key, num_epochs))
     return carry, jax.tree.map(jnp.mean, metrics)
-
-
-def tanh_gaussian(mean: chex.Array, log_std: chex.Array) -> distrax.Distribution:
-    """The squashed Gaussian tanh(u), u ~ N(mean, exp(log_std)²) per action dimension, a
-    distribution over (-1, 1)^d (event shape [d])."""
-    base = distrax.MultivariateNormalDiag(mean, jnp.broadcast_to(jnp.exp(log_std), mean.shape))
-    return distrax.Transformed(base, distrax.Block(distrax.Tanh(), ndims=1))
-
-
-def tanh_gaussian_log_prob(dist: distrax.Distribution, actions: chex.Array) -> chex.Array:
-    """log π(a) of env actions f32[..., d] (clipped to [-1, 1] by the env) read just inside
-    the open interval, where the squashed density is finite."""
-    edge = 1.0 - LOG_PROB_EDGE
-    return dist.log_prob(jnp.clip(actions, -edge, edge))

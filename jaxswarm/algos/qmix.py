@@ -3,22 +3,36 @@
 Each agent's Q_θ(o_i, ·) over the nine grid actions (one network shared by every agent of both
 camps) is mixed into the team's
 
-    Q_tot(s, a) = w₂(s)ᵀ elu(W₁(s)ᵀ q + b₁(s)) + b₂(s),   q_i = alive_i Q_θ(o_i, a_i),
+    Q_tot(s, τ, a) = w₂ᵀ elu(W₁ᵀ q + b₁) + b₂,   q_i = alive_i Q_θ(o_i, a_i),
 
-W₁ and w₂ the absolute values of hypernetworks on the team-centric global state, so that
-∂Q_tot/∂q_i ≥ 0 and each agent's greedy action is the team's (`networks.QMixer`). The TD
-target of the team reward is
+W₁, b₁, w₂ and b₂ hypernetworks on the team-centric global state s and the episode clock τ,
+W₁ and w₂ through absolute values, so that ∂Q_tot/∂q_i ≥ 0 and each agent's greedy action is
+the team's (`networks.QMixer`). The TD target of the team reward is
 
-    y = R + γ (1 − terminated) Q̄_tot(s′, q̄′),   q̄′_i = alive′_i Q_θ̄(o′_i, argmax_a Q_θ(o′_i, a))
+    y = R + γ (1 − terminated) Q̄_tot(s′, τ′, q̄′),   q̄′_i = alive′_i Q_θ̄(o′_i, argmax_a Q_θ(o′_i, a))
 
 (double Q-learning: the online network picks, the target network values). Agents act
 ε-greedily, ε annealed linearly from `epsilon_start` to `epsilon_end` over the first
-`epsilon_anneal` of the run. The agent network is feed-forward: an observation holds the
-UAV's own state and its radar contacts, so QMIX's recurrent agent is not needed here.
+`epsilon_anneal` of the run.
+
+Reference: Rashid et al. 2018, "QMIX: Monotonic Value Function Factorisation for Deep
+Multi-Agent Reinforcement Learning"; code oxwhirl/pymarl (learners/q_learner.py,
+modules/mixers/qmix.py) and uoe-agents/epymarl. The mixer is pymarl's (embed 32, two-layer
+hypernetworks of 64 for W₁ and w₂, a linear b₁, a V(s) head for b₂). Departures, all
+deliberate: a feed-forward agent network on the observation (its body-frame features) without
+the last action or the agent id (pymarl's agent is a GRU on observation, last action and id;
+EPyMARL's default is feed-forward without the last action); the mixer also reads the episode
+clock (the agents' utilities stay observation-only, so the greedy policy needs no clock);
+Adam (EPyMARL) where pymarl uses RMSprop; Polyak targets (τ 0.005 an update) where pymarl
+copies them every 200 episodes; replayed team transitions where pymarl replays batches of 32
+whole episodes; ε annealed over 30% of the run where pymarl anneals it over its first 50k env
+steps; γ 0.95 (pymarl: 0.99); the q_i of UAVs not alive zeroed (SMAC's dead agents can only
+take the no-op).
 
 The losses are module-level functions of the agent network `q_values(agent params, obs
-f32[..., obs_dim]) -> f32[..., 9]` and the mixer `mix(mixer params, q f32[B, N], state f32[B, S])
--> f32[B]`, over params {"agent", "mixer"}.
+f32[..., obs_dim]) -> f32[..., 9]` and the mixer `mix(mixer params, q f32[B, N], state f32[B,
+S + 1]) -> f32[B]` of the state and the clock (`networks.with_clock`), over params {"agent",
+"mixer"}.
 """
 
 from __future__ import annotations
@@ -81,7 +95,9 @@ def targets(q_values, mix, params, target, batch: TeamBatch, gamma: float) -> ch
     pick = jnp.argmax(q_values(params["agent"], batch.next_obs), axis=-1)
     q_next = discrete.taken(q_values(target["agent"], batch.next_obs), pick)
     q_next = jnp.where(batch.next_alive, q_next, 0.0)
-    q_tot_next = mix(target["mixer"], q_next, batch.next_state)
+    q_tot_next = mix(
+        target["mixer"], q_next, networks.with_clock(batch.next_state, batch.next_clock)
+    )
     y = batch.reward + gamma * (1.0 - batch.terminated) * q_tot_next
     return jax.lax.stop_gradient(y)
 
@@ -91,7 +107,8 @@ def loss(q_values, mix, params, batch: TeamBatch, y: chex.Array) -> tuple[chex.A
     actions, the q_i of UAVs not alive zeroed."""
     index = discrete.to_index(batch.actions)
     q = discrete.taken(q_values(params["agent"], batch.obs), index)
-    q_tot = mix(params["mixer"], jnp.where(batch.alive, q, 0.0), batch.state)
+    state = networks.with_clock(batch.state, batch.clock)
+    q_tot = mix(params["mixer"], jnp.where(batch.alive, q, 0.0), state)
     return jnp.mean(batch.weights * (q_tot - y) ** 2), q_tot
 
 
@@ -105,7 +122,7 @@ def make_qmix(config: QMIXConfig, obs_dim: int, state_dim: int, team_size: int) 
             obs_dim, config.hidden, NUM_ACTIONS, rngs=rngs, egocentric=config.egocentric
         )
         mixer = networks.QMixer(
-            state_dim, team_size, config.mixer_embed, config.hyper_hidden, rngs=rngs
+            state_dim + 1, team_size, config.mixer_embed, config.hyper_hidden, rngs=rngs
         )
         return networks.split(agent), networks.split(mixer)
 
@@ -126,8 +143,8 @@ def make_qmix(config: QMIXConfig, obs_dim: int, state_dim: int, team_size: int) 
         index = discrete.epsilon_greedy(key, q_values(agent, obs), config.epsilon(progress))
         return discrete.to_action(index)
 
-    def update(state: discrete.ValueState, batch: TeamBatch, key: chex.PRNGKey):
-        del key
+    def update(state: discrete.ValueState, batch: TeamBatch, key: chex.PRNGKey, progress):
+        del key, progress
         y = targets(q_values, mix, state.params, state.target, batch, config.gamma)
         bound = lambda params: loss(q_values, mix, params, batch, y)
         state, loss_q, q_tot = discrete.value_step(tx, state, bound, config.tau)

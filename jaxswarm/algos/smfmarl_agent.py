@@ -6,17 +6,18 @@ v(s, m, c) per team state from the team reward. Here each member's value comes f
 observation and action and the coalition's mean field (eq. 13, mean of the members' actions,
 and the size fraction c):
 
-    v(C) = Σ_{j ∈ C} q_φ(o_j, a_j, m_C, c_C),
+    v(C) = Σ_{j ∈ C} q_φ(o_j, a_j, m_C, c_C, τ),
 
-so the Shapley credit of agent i in sample k is its own value plus its effect on the members
-already there:
+τ the episode clock (the fraction of the episode left: the game pays its outcome at the time
+limit, which ends the return), so the Shapley credit of agent i in sample k is its own value
+plus its effect on the members already there:
 
     v(C ∪ i) − v(C) = q(o_i, a_i, m⁺, c⁺) + Σ_{j ∈ C} [q(o_j, a_j, m⁺, c⁺) − q(o_j, a_j, m⁻, c⁻)].
 
 Critic (`critic_members`): with "joining" (the default) the member who joins each sampled
 coalition, agent i, regresses q(o_i, a_i, m_{C⁺_{k,i}}, c_{C⁺_{k,i}}) (buffer actions,
 C⁺_{k,i} = C_{k,i} ∪ {i}) onto its own return
-y_i = r_i + γ (1 − terminated) alive′_i q̄(o′_i, ā′_i, m′, N′_alive/N), the bootstrap taken in the
+y_i = r_i + γ (1 − terminated) alive′_i q̄(o′_i, ā′_i, m′, N′_alive/N, τ′), the bootstrap in the
 grand coalition of the target actor's actions at s′ (the minimum over target critics with
 `num_critics 2`): K·N (coalition, member) pairs an update, the ones the actor queries. With
 "all" every member j of every C⁺_{k,i} regresses q(o_j, a_j, m_C, c_C) onto y_j: K·N² pairs.
@@ -75,18 +76,19 @@ def member_masks(u, alive: chex.Array) -> chex.Array:
     return masks.astype(jnp.float32)
 
 
-def grand(critic, obs: chex.Array, actions: chex.Array, alive: chex.Array) -> chex.Array:
-    """q_j f32[B, N] in the grand coalition of the alive agents."""
+def grand(critic, obs: chex.Array, actions: chex.Array, alive: chex.Array, clock) -> chex.Array:
+    """q_j f32[B, N] in the grand coalition of the alive agents at the clock f32[B]."""
     n = alive.shape[-1]
     mean, count = common.team_mean(actions, alive)
     f = critic.field_term(mean, count / n)  # [B, H]
-    return critic.q(critic.members(obs, actions), f[:, None, :])
+    return critic.q(critic.members(obs, actions, clock), f[:, None, :])
 
 
 def targets(merge, critics_target, next_actions, batch: TeamBatch, gamma: float) -> chex.Array:
-    """y f32[B, N]: y_i = r_i + γ (1 − terminated) alive′_i min_c q̄_c(o′_i, a′_i, m′, c′), the
-    grand coalition of the target actor's actions next_actions f32[B, N, 2] at s′."""
-    value = lambda p: grand(merge(p), batch.next_obs, next_actions, batch.next_alive)
+    """y f32[B, N]: y_i = r_i + γ (1 − terminated) alive′_i min_c q̄_c(o′_i, a′_i, m′, c′, τ′),
+    the grand coalition of the target actor's actions next_actions f32[B, N, 2] at s′."""
+    next_ = (batch.next_obs, next_actions, batch.next_alive, batch.next_clock)
+    value = lambda p: grand(merge(p), *next_)
     q_next = jax.vmap(value)(critics_target)
     keep = (1.0 - batch.terminated)[:, None] * batch.next_alive
     return jax.lax.stop_gradient(batch.agent_reward + gamma * keep * jnp.min(q_next, 0))
@@ -105,7 +107,7 @@ def critic_loss(merge, critics, batch: TeamBatch, y, u, masks, members: str):
 
     def one(params):
         critic = merge(params)
-        p = critic.members(batch.obs, batch.actions)  # [B, N, H]
+        p = critic.members(batch.obs, batch.actions, batch.clock)  # [B, N, H]
         f = critic.field_term(means, count / n)  # [B, K, N, H]
         if members == "all":
             q = critic.q(p[:, None, None, :, :], f[:, :, :, None, :])  # member j: [B, K, i, j]
@@ -117,7 +119,7 @@ def critic_loss(merge, critics, batch: TeamBatch, y, u, masks, members: str):
         axes = tuple(range(1, err.ndim))
         per_transition = jnp.sum(err, axes) / jnp.maximum(jnp.sum(weight, axes), 1.0)
         loss = jnp.mean(batch.weights * per_transition)
-        return loss, grand(critic, batch.obs, batch.actions, batch.alive)
+        return loss, grand(critic, batch.obs, batch.actions, batch.alive, batch.clock)
 
     losses, q_all = jax.vmap(one)(critics)
     return jnp.sum(losses), q_all[0]
@@ -130,13 +132,13 @@ def actor_objective(critic, batch: TeamBatch, actions, u, masks, member_weight: 
     `member_masks`, needed only then)."""
     n = batch.alive.shape[-1]
     fixed = jax.lax.stop_gradient(actions)
-    p_own = critic.members(batch.obs, actions)  # [B, N, H], live for agent i's own term
+    p_own = critic.members(batch.obs, actions, batch.clock)  # [B, N, H], live for agent i
     others, size = coalition_sums(u, fixed, batch.alive)  # C_{k,i} without i, held fixed
     m_plus = (others + actions[:, None]) / (size + 1.0)[..., None]
     f = critic.field_term(m_plus, (size + 1.0) / n)  # [B, K, N, H]
     v = critic.q(p_own[:, None], f)  # [B, K, N]
     if member_weight > 0:  # static: weight 0 skips the members' pair terms
-        p_fixed = jax.lax.stop_gradient(critic.members(batch.obs, fixed))  # [B, N, H]
+        p_fixed = jax.lax.stop_gradient(critic.members(batch.obs, fixed, batch.clock))
         q_members = critic.q(p_fixed[:, None, None], f[:, :, :, None])  # [B, K, i, j]
         without_i = masks * (1.0 - jnp.eye(n))[None, None]
         v = v + member_weight * jnp.sum(without_i * q_members, -1)
@@ -160,7 +162,8 @@ def make_smfmarl_agent(config, obs_dim: int, state_dim: int, team_size: int) -> 
     parts = common.parts(config, obs_dim, make_critic)
     pairs = config.critic_members == "all" or config.member_weight > 0  # static
 
-    def update(state: common.ActorCriticState, batch: TeamBatch, key: chex.PRNGKey):
+    def update(state: common.ActorCriticState, batch: TeamBatch, key: chex.PRNGKey, progress):
+        del progress
         key_masks, key_smooth = jax.random.split(key)
         u = ranks(key_masks, batch.alive, k)
         masks = member_masks(u, batch.alive) if pairs else None
@@ -179,11 +182,11 @@ def make_smfmarl_agent(config, obs_dim: int, state_dim: int, team_size: int) -> 
         metrics = common.metrics(config, step, common.masked_mean(y, batch.alive))
         return state, metrics, common.per_transition(step.critic_aux - y, batch.alive)
 
-    def coalition_value(state: common.ActorCriticState, obs, global_state, actions):
-        """v(member_mask) = Σ_{j ∈ C} q(o_j, a_j, m_C, |C| / N), the first critic."""
+    def coalition_value(state: common.ActorCriticState, obs, global_state, clock, actions):
+        """v(member_mask) = Σ_{j ∈ C} q(o_j, a_j, m_C, |C| / N, τ), the first critic."""
         del global_state
         critic = parts.merge(jax.tree.map(lambda x: x[0], state.critic))
-        p = critic.members(obs, actions)  # [N, H]
+        p = critic.members(obs, actions, clock)  # [N, H]
 
         def value(member):
             mean, count = common.team_mean(actions, member)

@@ -1,11 +1,11 @@
 """SMFMARL's team view (`SMFMARLConfig.critic_view = "team"`, docs/model.md §2.3): one value
-v_φ(s, m, c) of the team-centric state for every coalition.
+v_φ(s, τ, m, c) of the team-centric state and the episode clock τ for every coalition.
 
 Critic ("coalition TD", `critic_loss="coalition_td"`): the value of every distinct sampled
 coalition (the N_alive + 1 prefixes of each of the K random orders, so each coalition counts
 once), computed from the buffer's actions, regresses onto one team target
 
-    y = R + γ (1 − terminated) v_φ̄(s′, ā′, N′_alive / N),
+    y = R + γ (1 − terminated) v_φ̄(s′, τ′, ā′, N′_alive / N),
 
 ā′ the mean target-actor item of the alive agents. "sum_td" (the SQDDPG form) regresses the
 sum of the agents' Shapley credits (eq. 14) onto R + γ (1 − terminated) Σ_i Q̄^sh_i(s′, a′).
@@ -18,7 +18,7 @@ actions (with φ(o, a) = a it is eq. 13; with raw actions the critic cannot tell
 did what, docs/design.md).
 
 K = 0 is plain mean-field actor-critic: the one coalition of agent i is every other alive
-agent. The critic is `networks.MeanFieldCritic`: `encode(s)` once per state, `items(o, a)`
+agent. The critic is `networks.MeanFieldCritic`: `encode(s, τ)` once per state, `items(o, a)`
 once per agent, `head(z, m, c)` once per coalition. The losses below take its module; `merge`
 makes it from a critic's params.
 """
@@ -95,7 +95,7 @@ def targets(
     def target(params) -> chex.Array:
         critic = merge(params)
         items = critic.items(batch.next_obs, next_actions)
-        z_next = critic.encode(batch.next_state)  # once, for every value below
+        z_next = critic.encode(networks.with_clock(batch.next_state, batch.next_clock))
         if masks_next is None:
             mean_next, count_next = team_mean(items, batch.next_alive)
             v_next = critic.head(z_next, mean_next, count_next / n)
@@ -115,7 +115,7 @@ def critic_loss(merge, critics, batch: TeamBatch, y, masks, k: int, sum_td: bool
 
     def one(params):
         critic = merge(params)
-        z = critic.encode(batch.state)  # [B, H]
+        z = critic.encode(networks.with_clock(batch.state, batch.clock))  # [B, H], once
         items = critic.items(batch.obs, batch.actions)  # [B, N, item_dim]
         if sum_td:
             pred = jnp.sum(credits(critic, z, masks, items, batch.alive), -1)
@@ -154,7 +154,7 @@ def make_smfmarl_team(config, obs_dim: int, state_dim: int, team_size: int) -> A
 
     def make_critic(key: chex.PRNGKey) -> networks.MeanFieldCritic:
         return networks.MeanFieldCritic(
-            state_dim,
+            state_dim + 1,  # the state and the episode clock
             config.critic_hidden,
             config.head_width,
             ACTION_DIM,
@@ -166,7 +166,8 @@ def make_smfmarl_team(config, obs_dim: int, state_dim: int, team_size: int) -> A
 
     parts = common.parts(config, obs_dim, make_critic)
 
-    def update(state: common.ActorCriticState, batch: TeamBatch, key: chex.PRNGKey):
+    def update(state: common.ActorCriticState, batch: TeamBatch, key: chex.PRNGKey, progress):
+        del progress
         key_now, key_next, key_smooth = jax.random.split(key, 3)
         masks = shapley.sample_masks(key_now, batch.alive, k)
         a_next = parts.actor.policy(state.actor_target, batch.next_obs, None)
@@ -189,10 +190,10 @@ def make_smfmarl_team(config, obs_dim: int, state_dim: int, team_size: int) -> A
         priorities = jnp.abs(y - step.critic_aux[1])
         return state, common.metrics(config, step, jnp.mean(y)), priorities
 
-    def coalition_value(state: common.ActorCriticState, obs, global_state, actions):
-        """v(member_mask) = v_φ(s, mean of the members' items, |C| / N), the first critic."""
+    def coalition_value(state: common.ActorCriticState, obs, global_state, clock, actions):
+        """v(member_mask) = v_φ(s, τ, mean of the members' items, |C| / N), the first critic."""
         critic = parts.merge(jax.tree.map(lambda x: x[0], state.critic))
-        z = critic.encode(global_state)
+        z = critic.encode(networks.with_clock(global_state, clock))
         items = critic.items(obs, actions)
 
         def value(member: chex.Array) -> chex.Array:

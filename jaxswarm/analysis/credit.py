@@ -26,6 +26,7 @@ import numpy as np
 
 from jaxswarm.algos import shapley
 from jaxswarm.evaluation.rollout import play_episode
+from jaxswarm.training.train import episode_clock
 
 
 class CreditView(NamedTuple):
@@ -76,14 +77,15 @@ def episode_credit(
     global_state = jax.vmap(env.global_state, in_axes=(0, None, None))(states, team, params)
     global_state = global_state.reshape(global_state.shape[0], -1)
     actions = traj.actions[:, own]
+    clock = episode_clock(states.t, params)
 
-    def step_credit(obs_t, state_t, actions_t, alive_t, key_t):
-        value = coalition_value(algo_state, obs_t, state_t, actions_t)
+    def step_credit(obs_t, state_t, clock_t, actions_t, alive_t, key_t):
+        value = coalition_value(algo_state, obs_t, state_t, clock_t, actions_t)
         phi = shapley.sampled_shapley(value, key_t, alive_t, num_samples)
         return phi, value(alive_t) - value(jnp.zeros_like(alive_t))
 
     keys = jax.random.split(jax.random.fold_in(key, 1), alive.shape[0])
-    phi, total = jax.vmap(step_credit)(obs, global_state, actions, alive, keys)
+    phi, total = jax.vmap(step_credit)(obs, global_state, clock, actions, alive, keys)
     after = traj.states.alive[1:, own]
     return {
         "credit": phi,

@@ -20,6 +20,7 @@ from typing import Any, Literal
 
 from jaxswarm.algos import (
     COMAConfig,
+    IPPOConfig,
     MADDPGConfig,
     MAPPOConfig,
     MFACConfig,
@@ -88,7 +89,9 @@ class CollectConfig:
 
     Attributes:
         num_envs: parallel envs (even: the learner plays red in half, blue in the other half).
-        rollout_len: steps per env collected between learning phases.
+        rollout_len: steps per env collected between learning phases of an off-policy
+            algorithm (an on-policy algorithm's phase is its own `rollout_len`: whole
+            episodes).
         warmup_env_steps: env steps of uniform random learner actions (the algorithm's
             `random_act`) before learning starts.
     """
@@ -218,7 +221,7 @@ class TrainConfig:
     """A training run (`jaxswarm.run`, `jaxswarm train`).
 
     Attributes:
-        algo: the algorithm (smfmarl, mfac, maddpg, sqddpg, qmix, mfq, coma or mappo); its
+        algo: the algorithm (smfmarl, mfac, maddpg, sqddpg, qmix, mfq, coma, mappo or ippo); its
             section below holds its hyper-parameters.
         total_env_steps: env steps to collect (rounded up to whole chunks).
         chunk_env_steps: env steps per compiled chunk (then evaluation, metrics, checkpoint).
@@ -231,7 +234,7 @@ class TrainConfig:
             device when they divide num_seeds, else data parallel over envs, replay items and
             each batch (`jaxswarm.training.sharding`); a run may resume on another count.
         env, collect, replay, selfplay, select: the run's sections (below).
-        smfmarl, mfac, maddpg, sqddpg, qmix, mfq, coma, mappo: the algorithms' sections, one
+        smfmarl, mfac, maddpg, sqddpg, qmix, mfq, coma, mappo, ippo: the algorithms' sections, one
             each: the registry (ALGORITHMS).
     """
 
@@ -257,9 +260,11 @@ class TrainConfig:
     mfq: MFQConfig = dataclasses.field(default_factory=MFQConfig)
     coma: COMAConfig = dataclasses.field(default_factory=COMAConfig)
     mappo: MAPPOConfig = dataclasses.field(default_factory=MAPPOConfig)
+    ippo: IPPOConfig = dataclasses.field(default_factory=IPPOConfig)
 
     def __post_init__(self):
         half = self.collect.num_envs // 2
+        replayed = self.collect.num_envs * self.collect.rollout_len  # an off-policy phase
         check_config(
             self,
             "",
@@ -271,14 +276,15 @@ class TrainConfig:
                 (self.num_seeds >= 1, "num_seeds must be >= 1"),
                 (self.devices >= 0, "devices must be >= 0 (0: every device)"),
                 (
-                    self.replay.buffer_size >= 2 * self.steps_per_iteration,
+                    self.replay.buffer_size >= 2 * replayed,
                     "replay.buffer_size must hold one collection phase, 2 * collect.num_envs "
-                    f"* collect.rollout_len = {2 * self.steps_per_iteration} team transitions",
+                    f"* collect.rollout_len = {2 * replayed} team transitions",
                 ),
             ],
         )
         algo = self.algo_config
-        check_config(algo, self.algo, algo.run_checks(self.steps_per_iteration))
+        checks = algo.run_checks(self.steps_per_iteration, self.env.max_steps)
+        check_config(algo, self.algo, checks)
         check_config(
             self,
             "",
@@ -295,8 +301,13 @@ class TrainConfig:
         return getattr(self, self.algo)
 
     @property
+    def rollout_len(self) -> int:
+        """Steps per env of a collection phase (`AlgorithmConfig.rollout_steps`)."""
+        return self.algo_config.rollout_steps(self.collect.rollout_len, self.env.max_steps)
+
+    @property
     def steps_per_iteration(self) -> int:
-        return self.collect.num_envs * self.collect.rollout_len
+        return self.collect.num_envs * self.rollout_len
 
     @property
     def iterations_per_chunk(self) -> int:

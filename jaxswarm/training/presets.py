@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from jaxswarm.algos import (
     COMAConfig,
+    IPPOConfig,
     MADDPGConfig,
     MAPPOConfig,
     MFACConfig,
@@ -62,6 +63,7 @@ def paper() -> TrainConfig:
         mfq=MFQConfig(**_PAPER_VALUE_NETWORKS),
         coma=COMAConfig(**_PAPER_POLICY_NETWORKS),
         mappo=MAPPOConfig(**_PAPER_POLICY_NETWORKS),
+        ippo=IPPOConfig(**_PAPER_POLICY_NETWORKS),
     )  # fmt: skip
 
 

@@ -60,6 +60,8 @@ class TrainState:
     buffer: Any
     env_state: EnvState  # [num_envs, ...]
     obs: chex.Array  # f32[num_envs, n, obs_dim]
+    last_actions: chex.Array  # f32[num_envs, n, 3] the step before's actions and a flag 1
+    # where there is one (all zeros at an episode's first step)
     key: chex.PRNGKey
     env_steps: chex.Array  # i32[]
     updates: chex.Array  # i32[]
@@ -107,6 +109,7 @@ def team_view(
     rows = slice(0, env.n_red) if team == 0 else slice(env.n_red, env.n_agents)
     gstate = jax.vmap(env.global_state, in_axes=(0, None, None))
     flat = lambda s: gstate(s, team, params).reshape(s.pos.shape[0], -1)
+    ended = items.terminated | (items.next_state.t >= params.max_steps)  # the return ends
     return TeamBatch(
         obs=obs[:, rows],
         state=flat(items.state),
@@ -114,13 +117,19 @@ def team_view(
         alive=items.state.alive[:, rows],
         reward=reward_scale * jnp.sum(items.reward[:, rows], axis=-1),
         agent_reward=reward_scale * items.reward[:, rows],
-        terminated=items.terminated.astype(jnp.float32),
+        terminated=ended.astype(jnp.float32),
         next_obs=next_obs[:, rows],
         next_state=flat(items.next_state),
         next_alive=items.next_state.alive[:, rows],
-        done=(items.terminated | (items.next_state.t >= params.max_steps)).astype(jnp.float32),
+        clock=episode_clock(items.state.t, params),
+        next_clock=episode_clock(items.next_state.t, params),
         weights=jnp.ones(items.reward.shape[0]),
     )
+
+
+def episode_clock(t: chex.Array, params: EnvParams) -> chex.Array:
+    """f32[...]: the fraction of the episode's max_steps left after t steps."""
+    return (params.max_steps - t).astype(jnp.float32) / params.max_steps
 
 
 def sides(x: chex.Array, n: int) -> tuple[chex.Array, chex.Array]:
@@ -142,8 +151,10 @@ def unsides(learner: chex.Array, opponent: chex.Array) -> chex.Array:
 
 
 def make_collect(config: TrainConfig, env: PursuitEvasion, params: EnvParams, algo: Algorithm):
-    """collect(ts, key, progress, warm) -> (obs, env_state, items, stats): `rollout_len` steps
-    of every env, the learner against the pool; items are time-major Item f32[T, E, ...]."""
+    """collect(ts, key, progress, warm) -> (obs, env_state, last_actions, items, before,
+    stats): `config.rollout_len` steps of every env, the learner against the pool; items are
+    time-major Item f32[T, E, ...] and `before` f32[T, E, n, 3] each step's last actions (and
+    their flags, `TrainState.last_actions`)."""
     venv = VecEnv(env, config.collect.num_envs)
     n = config.env.team_size
     learner_team = (jnp.arange(config.collect.num_envs) >= config.collect.num_envs // 2).astype(
@@ -154,7 +165,7 @@ def make_collect(config: TrainConfig, env: PursuitEvasion, params: EnvParams, al
         learner_params = algo.policy_params(ts.algo)
 
         def env_step(carry, key):
-            obs, env_state = carry
+            obs, env_state, last = carry
             key_learner, key_opponent, key_random, key_env = jax.random.split(key, 4)
             obs_learner, obs_opponent = sides(obs, n)
             a_learner = algo.act(learner_params, obs_learner, key_learner, progress)
@@ -168,6 +179,10 @@ def make_collect(config: TrainConfig, env: PursuitEvasion, params: EnvParams, al
                 key_env, env_state, actions, params
             )
             item = Item(env_state, actions, reward, info["terminated"], info["final_state"])
+            flagged = jnp.concatenate(
+                [jnp.clip(actions, -1.0, 1.0), jnp.ones_like(actions[..., :1])], -1
+            )
+            now = jnp.where(done[:, None, None], 0.0, flagged)
             winner = info["winner"]
             stats = {
                 "episodes": jnp.sum(done),
@@ -175,13 +190,14 @@ def make_collect(config: TrainConfig, env: PursuitEvasion, params: EnvParams, al
                 "losses": jnp.sum(done & (winner == 1 - learner_team)),
                 "learner_reward": jnp.mean(sides(reward[..., None], n)[0]) * n,
             }
-            return (next_obs, next_state), (item, stats)
+            return (next_obs, next_state, now), (item, last, stats)
 
-        keys = jax.random.split(key, config.collect.rollout_len)
-        (obs, env_state), (items, stats) = jax.lax.scan(env_step, (ts.obs, ts.env_state), keys)
+        keys = jax.random.split(key, config.rollout_len)
+        carry = (ts.obs, ts.env_state, ts.last_actions)
+        (obs, env_state, last), (items, before, stats) = jax.lax.scan(env_step, carry, keys)
         stats = jax.tree.map(jnp.sum, stats)
-        stats["learner_reward"] = stats["learner_reward"] / config.collect.rollout_len
-        return obs, env_state, items, stats
+        stats["learner_reward"] = stats["learner_reward"] / config.rollout_len
+        return obs, env_state, last, items, before, stats
 
     return venv, collect
 
@@ -227,7 +243,7 @@ def make_learn(
             algo_state, buffer = carry
             key_sample, key_update = jax.random.split(key)
             batch, indices = sample_batch(buffer, key_sample, beta)
-            algo_state, metrics, priorities = algo.update(algo_state, batch, key_update)
+            algo_state, metrics, priorities = algo.update(algo_state, batch, key_update, progress)
             per_item = 0.5 * (priorities[:half_batch] + priorities[half_batch:])
             buffer = replay.update(buffer, indices, per_item + 1e-6)
             return (algo_state, buffer), metrics
@@ -244,10 +260,11 @@ def make_learn(
 
 
 def learner_trajectories(
-    env: PursuitEvasion, params: EnvParams, items: Item, reward_scale: float
+    env: PursuitEvasion, params: EnvParams, items: Item, before: chex.Array, reward_scale: float
 ) -> TeamBatch:
-    """The learner's team transitions [T, E] in collected items (time-major Item [T, E]): red
-    in the first half of the envs, blue in the second (`sides`)."""
+    """The learner's team transitions [T, E] in collected items (time-major Item [T, E], and
+    `before` f32[T, E, n, 3] each step's flagged last actions): red in the first half of the
+    envs, blue in the second (`sides`)."""
     steps, half = items.terminated.shape[0], items.terminated.shape[1] // 2
     observe = jax.vmap(env.observe, in_axes=(0, None))
 
@@ -255,6 +272,9 @@ def learner_trajectories(
         part = jax.tree.map(lambda x: x[:, envs].reshape((-1,) + x.shape[2:]), items)
         obs, next_obs = observe(part.state, params), observe(part.next_state, params)
         view = team_view(env, params, part, obs, next_obs, team, reward_scale)
+        rows = slice(0, env.n_red) if team == 0 else slice(env.n_red, env.n_agents)
+        last = before[:, envs, rows]
+        view = view._replace(last_actions=last.reshape((-1,) + last.shape[2:]))
         return jax.tree.map(lambda x: x.reshape((steps, half) + x.shape[1:]), view)
 
     red, blue = camp(0, slice(0, half)), camp(1, slice(half, None))
@@ -262,14 +282,14 @@ def learner_trajectories(
 
 
 def make_learn_on_policy(config: TrainConfig, env: PursuitEvasion, params: EnvParams, algo):
-    """learn(algo_state, items, key, ready) -> (algo_state, metrics): one on-policy update
-    on the learner's trajectories in `items` (as collected) when `ready`, else nothing (zero
-    metrics)."""
+    """learn(algo_state, items, before, key, progress, ready) -> (algo_state, metrics): one
+    on-policy update on the learner's trajectories in `items` (as collected, `before` their
+    last actions) when `ready`, else nothing (zero metrics)."""
 
-    def learn(algo_state, items, key, ready):
+    def learn(algo_state, items, before, key, progress, ready):
         def update(algo_state):
-            batch = learner_trajectories(env, params, items, config.env.reward_scale)
-            algo_state, metrics, _ = algo.update(algo_state, batch, key)
+            batch = learner_trajectories(env, params, items, before, config.env.reward_scale)
+            algo_state, metrics, _ = algo.update(algo_state, batch, key, progress)
             return algo_state, metrics
 
         return when(ready, update, algo_state)
@@ -294,9 +314,13 @@ def make_init(config: TrainConfig, env, venv, train_params, algo: Algorithm, rep
     policy, an empty buffer (none on policy) and fresh envs."""
 
     def init(key: chex.PRNGKey) -> TrainState:
-        key_algo, key_env, key_run = jax.random.split(key, 3)
+        key_algo, key_env, key_run, key_clock = jax.random.split(key, 4)
         algo_state = algo.init(key_algo)
         obs, env_state = venv.reset(key_env, train_params)
+        # staggered clocks: each env's first episode has a random length, so that the envs
+        # never run their episodes in lockstep
+        t0 = jax.random.randint(key_clock, env_state.t.shape, 0, config.env.max_steps)
+        env_state = env_state.replace(t=t0.astype(env_state.t.dtype))
         one_state = jax.tree.map(lambda x: x[0], env_state)
         example = Item(
             one_state, jnp.zeros((env.n_agents, 2)), jnp.zeros(env.n_agents), False, one_state
@@ -309,6 +333,7 @@ def make_init(config: TrainConfig, env, venv, train_params, algo: Algorithm, rep
             buffer=() if algo.on_policy else replay.init(jax.tree.map(jnp.asarray, example)),
             env_state=env_state,
             obs=obs,
+            last_actions=jnp.zeros(obs.shape[:2] + (3,)),
             key=key_run,
             env_steps=zero,
             updates=zero,
@@ -355,13 +380,14 @@ def make_train(
         warm = ts.env_steps < config.collect.warmup_env_steps
 
         # COLLECT
-        obs, env_state, items, stats = collect(ts, key_roll, progress, warm)
+        obs, env_state, last, items, before, stats = collect(ts, key_roll, progress, warm)
         env_steps = ts.env_steps + config.steps_per_iteration
 
         # LEARN: from the replay buffer, or on policy from what was just collected
         if algo.on_policy:
             buffer, ready = ts.buffer, ~warm
-            algo_state, metrics = learn_on_policy(ts.algo, items, key_learn, ready)
+            args = (ts.algo, items, before, key_learn, progress, ready)
+            algo_state, metrics = learn_on_policy(*args)
             updates = ts.updates + ready.astype(jnp.int32)
         else:
             flat = jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), items)
@@ -380,6 +406,7 @@ def make_train(
             buffer=buffer,
             env_state=env_state,
             obs=obs,
+            last_actions=last,
             key=key,
             env_steps=env_steps,
             updates=updates,

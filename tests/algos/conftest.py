@@ -11,8 +11,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxswarm.algos import TeamBatch, discrete
+from jaxswarm.env import GLOBAL_DIM
 
-N, OBS, STATE, B = 4, 6, 10, 8  # agents, observation and state widths, batch
+N, OBS, B = 4, 6, 8  # agents a side, observation width, batch
+STATE = 2 * N * GLOBAL_DIM  # the team-centric global state of both camps
 # one critic, no target smoothing, raw observations: targets a test can compute by hand
 PLAIN = dict(egocentric=False, num_critics=1, target_noise=0.0)
 
@@ -32,7 +34,8 @@ def make_batch(key, terminated=0.0, reward=1.0) -> TeamBatch:
         next_obs=jax.random.normal(keys[3], (B, N, OBS)),
         next_state=jax.random.normal(keys[4], (B, STATE)),
         next_alive=alive,
-        done=jnp.full(B, terminated),
+        clock=jnp.linspace(1.0, 0.3, B),
+        next_clock=jnp.linspace(1.0, 0.3, B) - 0.01,
         weights=jnp.ones(B),
     )
 
@@ -44,14 +47,21 @@ def grid_batch(key, **kwargs) -> TeamBatch:
 
 
 def as_trajectories(batch: TeamBatch) -> TeamBatch:
-    """make_batch's B transitions as on-policy trajectories [2, B/2]."""
+    """make_batch's B transitions as on-policy trajectories [2, B/2], with no last actions
+    (episodes' first steps)."""
+    batch = batch._replace(last_actions=jnp.zeros(batch.actions.shape[:-1] + (3,)))
     return jax.tree.map(lambda x: x.reshape((2, B // 2) + x.shape[1:]), batch)
+
+
+def jit_update(algo, progress: float = 0.5):
+    """algo.update jitted as (state, batch, key) -> ..., at `progress` of the run."""
+    return jax.jit(lambda state, batch, key: algo.update(state, batch, key, jnp.float32(progress)))
 
 
 def assert_critic_fits_a_fixed_batch(algo, state, seed: int) -> None:
     """200 updates on one terminal batch cut the critic loss tenfold (algo built with
     critic_lr 3e-3)."""
-    update = jax.jit(algo.update)
+    update = jit_update(algo)
     batch = make_batch(jax.random.key(seed), terminated=1.0, reward=3.0)
     first = None
     for step in range(200):
@@ -63,7 +73,7 @@ def assert_critic_fits_a_fixed_batch(algo, state, seed: int) -> None:
 def assert_critic_fits_terminal_trajectories(algo, state, batch, steps: int):
     """`steps` updates on terminal trajectories cut the critic loss tenfold, and its targets
     are the rewards themselves (the on-policy algorithms)."""
-    update = jax.jit(algo.update)
+    update = jit_update(algo)
     losses = []
     for step in range(steps):
         state, metrics, _ = update(state, batch, jax.random.key(step))

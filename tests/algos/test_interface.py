@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 from jaxswarm.algos.base import METRICS
 from jaxswarm.training.config import ALGORITHMS, TrainConfig
-from tests.algos.conftest import OBS, STATE, B, N, as_trajectories, make_batch
+from tests.algos.conftest import OBS, STATE, B, N, as_trajectories, jit_update, make_batch
 
 SMALL = {"actor_hidden": (8,), "critic_hidden": (8,), "hidden": (8,)}
 KEYS = set(METRICS)  # what every algorithm reports
@@ -25,7 +25,7 @@ def built(name):
     fields = {f.name for f in dataclasses.fields(cls)}
     config = cls(**{k: v for k, v in SMALL.items() if k in fields})
     algo = config.build(obs_dim=OBS, state_dim=STATE, team_size=N)
-    return algo, algo.init(jax.random.key(0)), jax.jit(algo.update)
+    return algo, algo.init(jax.random.key(0)), jit_update(algo)
 
 
 def batch_for(algo, batch):
@@ -42,8 +42,9 @@ def test_algorithm_acts_updates_and_plays_in_the_trainers_shapes(name):
     assert explore.shape == (3, N, 2) and greedy.shape == (N, 2)
     uniform = algo.random_act(jax.random.key(5), (3, N))
     assert uniform.shape == (3, N, 2)
-    for a in (explore, greedy, uniform):
+    for a in (greedy, uniform):  # exploring samples may leave [-1, 1]: the env clips them
         assert float(jnp.max(jnp.abs(a))) <= 1
+    assert bool(jnp.all(jnp.isfinite(explore)))
     batch = batch_for(algo, make_batch(jax.random.key(3)))
     after, metrics, priorities = update(state, batch, jax.random.key(4))
     assert KEYS <= set(metrics) and all(np.isfinite(float(metrics[k])) for k in KEYS)

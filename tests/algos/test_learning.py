@@ -113,7 +113,7 @@ def test_update_learns_a_per_agent_bandit(name):
         batch = bandit_batch(algo, params, key_batch, state_dim, BATCH.get(name, 32))
         if algo.on_policy:  # one step of B envs, sampled by the policy being updated
             batch = jax.tree.map(lambda x: x[None], batch)
-        return algo.update(state, batch, key_update)[0], None
+        return algo.update(state, batch, key_update, jnp.float32(0.3))[0], None
 
     state = algo.init(jax.random.key(0))
     before = greedy_error(algo, algo.policy_params(state))

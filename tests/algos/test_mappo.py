@@ -1,5 +1,6 @@
-"""MAPPO: the clipped objective by hand, the first minibatch step starts on policy (ratio 1),
-the value fits terminal rewards, greedy is tanh of the mean."""
+"""MAPPO and IPPO: the clipped objective, Huber and the clipped value loss by hand; ValueNorm's
+running statistics; the agent-specific global state and its death masking; the log-probability
+read at the raw sample; the first step on policy; the value fits terminal rewards."""
 
 import dataclasses
 
@@ -8,19 +9,20 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxswarm.algos import MAPPOConfig, make_mappo, mappo, networks, onpolicy
-from jaxswarm.algos.mappo import MAX_LOG_RATIO, clipped_objective
+from jaxswarm.algos import IPPOConfig, MAPPOConfig, make_mappo, mappo
+from jaxswarm.algos.mappo import clipped_objective
+from jaxswarm.env import GLOBAL_DIM
 from tests.algos.conftest import (
     GAMMA,
     OBS,
     STATE,
-    B,
     N,
     as_trajectories,
     assert_critic_fits_terminal_trajectories,
     batch_with_variety,
     close,
     host,
+    jit_update,
     make_batch,
 )
 
@@ -34,117 +36,163 @@ def test_clipped_objective_by_hand():
     want = [0.5, 0.9, 2.0, 1.1, 1.2, -0.8, -1.5]
     got = clipped_objective(jnp.log(ratio), jnp.zeros(7), jnp.asarray(adv), 0.2)
     np.testing.assert_allclose(np.asarray(got), want, rtol=1e-6)
-    # a ratio that would overflow stays finite, and so does its gradient
-    far = lambda lp: clipped_objective(lp, jnp.zeros(2), jnp.array([1.0, -1.0]), 0.2).sum()
-    value, grad = jax.value_and_grad(far)(jnp.array([1e3, 1e3]))
-    assert np.isfinite(float(value)) and np.all(np.isfinite(np.asarray(grad)))
-    np.testing.assert_allclose(float(value), 1.2 - np.exp(MAX_LOG_RATIO), rtol=1e-5)
 
 
-@pytest.fixture(scope="module")
-def built():
-    algo = make_mappo(SMALL, OBS, STATE, N)
-    return algo, algo.init(jax.random.key(0))
+def test_huber_and_the_clipped_value_loss_by_hand():
+    close(mappo.huber(jnp.array([0.5, -3.0, 12.0]), 10.0), [0.125, 4.5, 10 * (12 - 5)])
+    config = MAPPOConfig(clip_eps=0.2, value_coef=1.0, huber_delta=10.0)
+    data = {"old_value": jnp.array([[0.0, 1.0]])}
+    v, targets = jnp.array([[0.5, 1.1]]), jnp.array([[1.0, 2.0]])
+    # agent 0: V moved 0.5 past the clip: max(huber(0.5), huber(1 - 0.2)) = 0.32
+    # agent 1: within the clip: huber(0.9) = 0.405
+    close(mappo.critic_loss(v, data, targets, config), (0.32 + 0.405) / 2)
+
+
+def test_value_norm_debiases_its_running_mean_and_variance():
+    vn = mappo.ValueNorm(jnp.float32(0.0), jnp.float32(0.0), jnp.float32(0.0))
+    for x in ([1.0, 3.0], [5.0, 7.0]):
+        vn = mappo.norm_update(vn, jnp.array(x))
+    w = mappo.VALUE_NORM_BETA
+    mean = (w * (1 - w) * 2 + (1 - w) * 6) / (1 - w**2)
+    mean_sq = (w * (1 - w) * 5 + (1 - w) * 37) / (1 - w**2)
+    got_mean, got_var = mappo.norm_stats(vn)
+    np.testing.assert_allclose(float(got_mean), mean, rtol=1e-3)
+    np.testing.assert_allclose(float(got_var), mean_sq - mean**2, rtol=1e-3)
+
+
+def test_the_agent_state_is_centred_on_each_agent_and_masks_the_dead():
+    rows = jax.random.normal(jax.random.key(0), (2 * N, GLOBAL_DIM))
+    alive = jnp.array([True, True, False, True] + [True] * N)
+    rows = jnp.where(alive[:, None], rows.at[:, 6].set(1.0), 0.0)
+    got = np.asarray(mappo.agent_state(rows.reshape(-1), N)).reshape(N, 2 * N, GLOBAL_DIM)
+    r = np.asarray(rows)
+    for i in range(N):
+        for j in range(2 * N):
+            want = r[j] - np.concatenate([r[i, :2], np.zeros(5)]) if alive[j] else np.zeros(7)
+            close(got[i, j], want)
+    obs = jax.random.normal(jax.random.key(1), (N, OBS))
+    x = mappo.value_inputs(
+        lambda o: o, rows.reshape(-1), obs, jnp.float32(0.4), alive[:N], "agent_state"
+    )
+    x = np.asarray(x)
+    assert x.shape == (N, STATE + OBS + N + 1)
+    close(x[2, : -1 - N], 0.0)  # the dead agent reads zeros...
+    close(x[2, -1 - N : -1], np.eye(N)[2])  # ...but its index
+    close(x[:, -1], 0.4)  # and the clock
+    ippo = mappo.value_inputs(
+        lambda o: o, rows.reshape(-1), obs, jnp.float32(0.4), alive[:N], "obs"
+    )
+    assert np.asarray(ippo).shape == (N, OBS + 1)
+
+
+@pytest.fixture(scope="module", params=["mappo", "ippo"])
+def built(request):
+    small = dataclasses.asdict(SMALL)
+    config = SMALL if request.param == "mappo" else IPPOConfig(**small | {"value_input": "obs"})
+    algo = make_mappo(config, OBS, STATE, N)
+    return algo, algo.init(jax.random.key(0)), config
+
+
+def with_bias(actor, bias):
+    """The actor with its mean head's output bias set to `bias` f32[2]."""
+    out = actor["mean"]["out"]
+    return {**actor, "mean": {**actor["mean"], "out": {**out, "bias": out["bias"].replace(bias)}}}
+
+
+def test_the_score_at_the_raw_sample_has_mean_zero_even_when_the_mean_is_far_outside(built):
+    """act returns the Gaussian's raw sample (the env clips it), and its log-probability is
+    read at that sample: E[∂ log π(a)/∂μ] = 0 wherever the mean is, also at μ = 8 far beyond
+    the env's bounds (read at the clipped action, every sample's score would push μ down)."""
+    algo, state, config = built
+    nets = mappo.mappo_networks(config, OBS, STATE, N)
+    actor = with_bias(algo.policy_params(state), jnp.full(2, 8.0))
+    obs = jax.random.normal(jax.random.key(5), (4096, N, OBS))
+    actions = algo.act(actor, obs, jax.random.key(6), 0.0)
+    assert float(jnp.min(actions)) < 8.0 < float(jnp.max(actions))  # raw samples about μ
+    mean_log_prob = lambda bias: jnp.mean(nets.pi(with_bias(actor, bias), obs).log_prob(actions))
+    score = jax.grad(mean_log_prob)(jnp.full(2, 8.0))
+    assert float(jnp.max(jnp.abs(score))) < 0.1, score
 
 
 def test_the_first_step_starts_on_policy(built):
     """With one epoch of one minibatch, the only step sees the policy that collected the data
     (every ratio 1, nothing clipped) and normalised advantages (the surrogate's mean 0)."""
-    algo, state = built
-    one = make_mappo(dataclasses.replace(SMALL, num_epochs=1, num_minibatches=1), OBS, STATE, N)
+    algo, state, config = built
+    one = make_mappo(dataclasses.replace(config, num_epochs=1, num_minibatches=1), OBS, STATE, N)
     batch = as_trajectories(make_batch(jax.random.key(1)))
     actions = one.act(one.policy_params(state), batch.obs, jax.random.key(2), 0.0)
-    _, metrics, _ = jax.jit(one.update)(state, batch._replace(actions=actions), jax.random.key(3))
+    _, metrics, _ = jit_update(one)(state, batch._replace(actions=actions), jax.random.key(3))
     assert float(metrics["clip_fraction"]) == 0.0
-    assert abs(float(metrics["actor_loss"])) < 1e-5
+    entropy = float(metrics["entropy"])
+    close(metrics["actor_loss"], -config.entropy_coef * entropy)
 
 
 def test_the_value_fits_terminal_rewards(built):
-    algo, state = built
-    algo = make_mappo(dataclasses.replace(SMALL, lr=3e-3), OBS, STATE, N)
+    algo, state, config = built
+    algo = make_mappo(dataclasses.replace(config, critic_lr=3e-3), OBS, STATE, N)
     batch = as_trajectories(make_batch(jax.random.key(4), terminated=1.0, reward=3.0))
     assert_critic_fits_terminal_trajectories(algo, state, batch, 60)
 
 
-def test_greedy_is_tanh_of_the_mean_and_act_samples_around_it(built):
-    algo, state = built
-    params = algo.policy_params(state)
-    obs = jax.random.normal(jax.random.key(5), (N, OBS))
-    actor = networks.Actor(OBS, SMALL.actor_hidden, 2, rngs=networks.Rngs(0))
-    graphdef, _ = networks.split(actor)
-    mean = networks.merge(graphdef, params["actor"])(obs)
-    np.testing.assert_allclose(np.asarray(algo.policy(params, obs, None)), np.tanh(mean), 1e-6)
-    samples = algo.act(params, jnp.broadcast_to(obs, (4000, N, OBS)), jax.random.key(6), 0.0)
-    u = np.arctanh(np.clip(np.asarray(samples), -0.999999, 0.999999))
-    np.testing.assert_allclose(u.mean(0), mean, atol=0.05)
-    np.testing.assert_allclose(u.std(0), np.exp(SMALL.log_std_init), rtol=0.05)
+def test_greedy_is_the_clipped_mean(built):
+    algo, state, config = built
+    actor = algo.policy_params(state)
+    nets = mappo.mappo_networks(config, OBS, STATE, N)
+    obs = 5.0 * jax.random.normal(jax.random.key(5), (N, OBS))
+    mean = nets.pi(actor, obs).mean()
+    close(algo.policy(actor, obs, None), np.clip(np.asarray(mean), -1, 1))
 
 
 # ----------------------------------------------------------- the losses, by hand
-def mappo_pi(params, obs):
-    mean = params["w"] * obs[..., :2]
-    return onpolicy.tanh_gaussian(mean, params["log_std"]), mean
-
-
-def mappo_value(params, state, obs):
-    return params * (jnp.sum(state, -1)[..., None] + jnp.sum(obs, -1))
-
-
-def tanh_gaussian_log_prob_np(mean, log_std, a):
-    u = np.arctanh(a)
-    sigma = np.exp(log_std)
-    normal = -0.5 * ((u - mean) / sigma) ** 2 - log_std - 0.5 * np.log(2 * np.pi)
-    return (normal - np.log(1 - a**2)).sum()
-
-
-def test_mappo_phase_data_and_loss_by_hand():
-    config = MAPPOConfig(gamma=GAMMA, gae_lambda=0.95, value_coef=0.5, entropy_coef=0.01)
+def test_mappo_phase_data_normalises_advantages_over_the_alive_and_returns_are_gae():
+    """One-step trajectories [T = 1, E = B] (without value normalisation): the return is r +
+    γ (1 − terminated) V(x′), the advantage the return less V(x), normalised over the alive
+    agents."""
+    config = dataclasses.replace(SMALL, gamma=GAMMA, value_norm=False)
+    algo = make_mappo(config, OBS, STATE, N)
+    state = algo.init(jax.random.key(0))
+    nets = mappo.mappo_networks(config, OBS, STATE, N)
+    value = nets.value
     batch = batch_with_variety(jax.random.key(48))
-    batch = batch._replace(actions=0.9 * batch.actions, done=jnp.ones(B))
-    params = {"w": 0.7, "log_std": jnp.array([-0.5, -0.3]), "value": 0.2}
-    data = mappo.phase_data(
-        mappo_pi, mappo_value, params, jax.tree.map(lambda x: x[None], batch), config
-    )
-    b_ = host(batch)
-    alive = b_.alive
-    v = 0.2 * (b_.state.sum(-1)[:, None] + b_.obs.sum(-1))
-    v_next = 0.2 * (b_.next_state.sum(-1)[:, None] + b_.next_obs.sum(-1))
-    returns = b_.reward[:, None] + GAMMA * (1 - b_.terminated)[:, None] * v_next  # one step
+    traj = jax.tree.map(lambda x: x[None], batch)
+    data = mappo.phase_data(nets.pi, value, state, traj, config)
+    _, v = value(state.critic, traj, False)
+    _, v_next = value(state.critic, traj, True)
+    b_, v, v_next = host(batch), np.asarray(v[0]), np.asarray(v_next[0])
+    returns = b_.reward[:, None] + GAMMA * (1 - b_.terminated)[:, None] * v_next
     close(data["returns"], returns)
     raw = returns - v
-    mean = raw[alive].mean()
-    std = np.sqrt(((raw - mean) ** 2)[alive].mean())
-    close(data["advantage"], (raw - mean) / (std + 1e-8))
-    log_std = np.array([-0.5, -0.3])
-    old = [
-        tanh_gaussian_log_prob_np(0.7 * b_.obs[b, i, :2], log_std, b_.actions[b, i])
-        for b in range(B)
-        for i in range(N)
-    ]
-    np.testing.assert_allclose(
-        np.asarray(data["old_log_prob"]).reshape(-1), old, rtol=1e-4, atol=1e-4
-    )
+    mean = raw[b_.alive].mean()
+    std = np.sqrt(((raw - mean) ** 2)[b_.alive].mean())
+    close(data["advantage"], (raw - mean) / (std + 1e-5))
 
-    moved = {"w": 0.6, "log_std": jnp.array([-0.4, -0.3]), "value": 0.25}
-    total, (policy, value, entropy, _, v_new) = mappo.loss(
-        mappo_pi, mappo_value, moved, data, config
+
+def test_mappo_actor_loss_by_hand():
+    config = MAPPOConfig(clip_eps=0.2, entropy_coef=0.01)
+    b = 6
+    obs = jax.random.normal(jax.random.key(1), (b, N, OBS))
+    actions = 2.0 * jax.random.normal(jax.random.key(2), (b, N, 2))
+    alive = jnp.ones((b, N), bool).at[:, -1].set(False)
+    old = jax.random.normal(jax.random.key(3), (b, N)) - 3.0
+    adv = jax.random.normal(jax.random.key(4), (b, N))
+    data = {"obs": obs, "actions": actions, "alive": alive, "old_log_prob": old, "advantage": adv}
+    mean_of = lambda a, o: a["w"] * o[..., :2]
+    pi = lambda a, o: mappo.distrax.MultivariateNormalDiag(
+        mean_of(a, o), jnp.exp(a["log_std"]) * jnp.ones_like(mean_of(a, o))
     )
-    obs, actions = np.asarray(data["obs"]), np.asarray(data["actions"])
-    states = np.asarray(data["state"])
-    surrogate, errors, entropies = [], [], []
-    for m in range(B):
-        for i in np.flatnonzero(alive[m]):
-            mu = 0.6 * obs[m, i, :2]
-            new = tanh_gaussian_log_prob_np(mu, np.array([-0.4, -0.3]), actions[m, i])
-            ratio = np.exp(new - np.asarray(data["old_log_prob"])[m, i])
-            adv = np.asarray(data["advantage"])[m, i]
-            surrogate.append(min(ratio * adv, np.clip(ratio, 0.8, 1.2) * adv))
-            want_v = 0.25 * (states[m].sum() + obs[m, i].sum())
-            close(v_new[m, i], want_v)
-            errors.append((want_v - np.asarray(data["returns"])[m, i]) ** 2)
-            entropies.append((0.5 * np.log(2 * np.pi * np.e) + np.array([-0.4, -0.3])).sum())
-    close(policy, -np.mean(surrogate))
-    close(value, np.mean(errors))
-    close(entropy, np.mean(entropies))
-    l2 = config.action_l2 * np.mean((0.6 * obs[..., :2]) ** 2)
-    close(total, -np.mean(surrogate) + 0.5 * np.mean(errors) - 0.01 * np.mean(entropies) + l2)
+    actor = {"w": 0.6, "log_std": jnp.array([-0.4, -0.3])}
+    loss, (entropy, _) = mappo.actor_loss(pi, actor, data, config)
+    o, a, old_, adv_ = (np.asarray(x) for x in (obs, actions, old, adv))
+    log_std = np.array([-0.4, -0.3])
+    terms, ents = [], []
+    for m in range(b):
+        for i in range(N - 1):
+            mu = 0.6 * o[m, i, :2]
+            logp = (
+                -0.5 * ((a[m, i] - mu) / np.exp(log_std)) ** 2 - log_std - 0.5 * np.log(2 * np.pi)
+            ).sum()
+            ratio = np.exp(logp - old_[m, i])
+            terms.append(min(ratio * adv_[m, i], np.clip(ratio, 0.8, 1.2) * adv_[m, i]))
+            ents.append((0.5 * np.log(2 * np.pi * np.e) + log_std).sum())
+    close(entropy, np.mean(ents))
+    close(loss, -np.mean(terms) - 0.01 * np.mean(ents))

@@ -21,6 +21,7 @@ from tests.algos.conftest import (
     batch_with_variety,
     close,
     host,
+    jit_update,
     make_batch,
     mean_of,
     random_actions,
@@ -32,7 +33,7 @@ SMALL = MFACConfig(actor_hidden=(16,), critic_hidden=(16,), gamma=0.9, **PLAIN)
 @pytest.fixture(scope="module")
 def built():
     algo = make_mfac(SMALL, OBS, STATE, N)
-    return algo, algo.init(jax.random.key(0)), jax.jit(algo.update)
+    return algo, algo.init(jax.random.key(0)), jit_update(algo)
 
 
 def test_others_mean_skips_self_and_dead():
@@ -47,16 +48,16 @@ def test_others_mean_skips_self_and_dead():
 
 @pytest.mark.parametrize("num_critics", [1, 2])
 def test_hand_computed_targets(num_critics):
-    """y_i = r_i + γ (1 − terminated) alive′_i Q̄(o′_i, μ̄(o′_i), ā′_{-i}) over alive agents
+    """y_i = r_i + γ (1 − terminated) alive′_i Q̄(o′_i, μ̄(o′_i), ā′_{-i}, τ′) over alive agents
     (the minimum of the target critics with two); a UAV removed in the step has no future."""
     algo = make_mfac(dataclasses.replace(SMALL, num_critics=num_critics), OBS, STATE, N)
     state = algo.init(jax.random.key(0))
     batch = make_batch(jax.random.key(1), reward=2.0)
     next_alive = batch.next_alive.at[:, 0].set(False)  # agent 0 removed in the step
     batch = batch._replace(next_alive=next_alive, agent_reward=batch.agent_reward.at[:, 1].set(1.0))
-    _, metrics, _ = jax.jit(algo.update)(state, batch, jax.random.key(2))
+    _, metrics, _ = jit_update(algo)(state, batch, jax.random.key(2))
 
-    critic_def, _ = networks.split(networks.MLP([OBS + 4, 16, 1], rngs=networks.Rngs(0)))
+    critic_def, _ = networks.split(networks.MLP([OBS + 5, 16, 1], rngs=networks.Rngs(0)))
     qs = [
         networks.merge(critic_def, jax.tree.map(lambda x, c=c: x[c], state.critic_target))
         for c in range(num_critics)
@@ -68,7 +69,8 @@ def test_hand_computed_targets(num_critics):
         for i in np.flatnonzero(np.asarray(batch.alive[b])):
             others = [j for j in range(N) if j != i and live_next[j]]
             mean = np.mean(np.asarray(a_next[b])[others], 0) if others else np.zeros(2)
-            x = jnp.concatenate([batch.next_obs[b, i], a_next[b, i], jnp.asarray(mean)])
+            clock = batch.next_clock[b, None]
+            x = jnp.concatenate([batch.next_obs[b, i], a_next[b, i], jnp.asarray(mean), clock])
             future = min(float(q(x)[0]) for q in qs) if live_next[i] else 0.0
             ys.append(float(batch.agent_reward[b, i]) + 0.9 * future)
     np.testing.assert_allclose(metrics["target_mean"], np.mean(ys), rtol=1e-5)
@@ -97,12 +99,13 @@ def test_config_validation():
 
 
 # ----------------------------------------------------------- the losses, by hand
-def mfac_q(p, obs, actions, mean):
-    return p * (jnp.sum(obs, -1) + jnp.sum(actions, -1) + 2 * jnp.sum(mean, -1))
+def mfac_q(p, obs, actions, mean, clock):
+    clock = clock[..., None]  # [B] against [B, N]
+    return p * (jnp.sum(obs, -1) + jnp.sum(actions, -1) + 2 * jnp.sum(mean, -1) + 3 * clock)
 
 
-def mfac_q_np(p, o, a, m):
-    return p * (o.sum() + a.sum() + 2 * m.sum())
+def mfac_q_np(p, o, a, m, clock):
+    return p * (o.sum() + a.sum() + 2 * m.sum() + 3 * clock)
 
 
 def test_mfac_targets_bootstrap_each_agent_from_the_minimum_target_critic():
@@ -114,7 +117,8 @@ def test_mfac_targets_bootstrap_each_agent_from_the_minimum_target_critic():
         for i in range(N):
             others = [j for j in range(N) if j != i and b_.next_alive[b, j]]
             m = mean_of(a_[b], others)
-            q = min(mfac_q_np(p, b_.next_obs[b, i], a_[b, i], m) for p in (1.0, 0.5))
+            args = (b_.next_obs[b, i], a_[b, i], m, b_.next_clock[b])
+            q = min(mfac_q_np(p, *args) for p in (1.0, 0.5))
             keep = (1 - b_.terminated[b]) * b_.next_alive[b, i]
             close(y[b, i], b_.agent_reward[b, i] + GAMMA * keep * q)
 
@@ -129,7 +133,8 @@ def test_mfac_critic_loss_sums_the_critics_weighted_errors_over_alive_agents():
         for i in range(N):
             others = [j for j in range(N) if j != i and b_.alive[b, j]]
             for c, p in enumerate((1.0, 0.5)):
-                q = mfac_q_np(p, b_.obs[b, i], b_.actions[b, i], mean_of(b_.actions[b], others))
+                m = mean_of(b_.actions[b], others)
+                q = mfac_q_np(p, b_.obs[b, i], b_.actions[b, i], m, b_.clock[b])
                 first[b, i] = q if c == 0 else first[b, i]
                 total += b_.weights[b] * b_.alive[b, i] * (q - y_[b, i]) ** 2
     close(loss, total / b_.alive.sum())
@@ -147,6 +152,7 @@ def test_mfac_actor_objective_reads_each_agents_own_action_and_the_buffers_mean_
             b_.obs[b, i],
             a_[b, i],
             mean_of(b_.actions[b], [j for j in range(N) if j != i and b_.alive[b, j]]),
+            b_.clock[b],
         )
         for b in range(B)
         for i in range(N)

@@ -20,6 +20,7 @@ from tests.algos.conftest import (
     close,
     grid_batch,
     host,
+    jit_update,
     mean_of,
     softmax_np,
 )
@@ -42,11 +43,11 @@ def others(values, alive, i):
 @pytest.fixture(scope="module")
 def built():
     algo = make_mfq(SMALL, OBS, STATE, N)
-    return algo, algo.init(jax.random.key(0)), jax.jit(algo.update)
+    return algo, algo.init(jax.random.key(0)), jit_update(algo)
 
 
 def test_hand_computed_mean_field_targets(built):
-    """y_i = r_i + γ alive′_i Σ_a π̄(a|o′_i) Q̄(o′_i, a, ā′_{-i}): ā_{-i} the mean one-hot
+    """y_i = r_i + γ alive′_i Σ_a π̄(a|o′_i) Q̄(o′_i, a, ā′_{-i}, τ′): ā_{-i} the mean one-hot
     action of i's alive teammates, ā′_{-i} the mean of their Boltzmann policies at o′ given
     ā, π̄ the Boltzmann policy; one agent at a time."""
     _, state, update = built
@@ -54,9 +55,19 @@ def test_hand_computed_mean_field_targets(built):
     batch = batch._replace(next_alive=batch.next_alive.at[:, 0].set(False))
     _, metrics, priorities = update(state, batch, jax.random.key(2))
 
-    q_def, _ = networks.split(networks.MLP([OBS + 9, 16, 9], rngs=networks.Rngs(0)))
-    target = networks.merge(q_def, state.target)
-    q = lambda o, mean_field: np.asarray(target(jnp.concatenate([o, mean_field])))
+    a_def, _ = networks.split(networks.MLP([OBS + 9, 16, 9], rngs=networks.Rngs(0)))
+    b_def, _ = networks.split(networks.MLP([OBS + 10, 16, 1], rngs=networks.Rngs(0)))
+    a_net, b_net = (
+        networks.merge(a_def, state.target["a"]),
+        networks.merge(b_def, state.target["b"]),
+    )
+    next_clock = np.asarray(batch.next_clock)
+
+    def q(o, mean_field, clock=None):
+        x = jnp.concatenate([o, mean_field])
+        a = np.asarray(a_net(x))
+        return a if clock is None else a + float(b_net(jnp.concatenate([x, clock[None]]))[0])
+
     onehot = np.eye(9)[np.asarray(discrete.to_index(batch.actions))]
     alive, next_alive = np.asarray(batch.alive), np.asarray(batch.next_alive)
     agent_reward, next_obs = np.asarray(batch.agent_reward), np.asarray(batch.next_obs)
@@ -67,7 +78,7 @@ def test_hand_computed_mean_field_targets(built):
         for i in range(N):
             if not alive[b, i]:
                 continue
-            q_next = q(next_obs[b, i], others(teammates, next_alive[b], i))
+            q_next = q(next_obs[b, i], others(teammates, next_alive[b], i), next_clock[b])
             v = float(np.sum(softmax(q_next / T) * q_next))
             ys.append(agent_reward[b, i] + 0.9 * next_alive[b, i] * v)
     np.testing.assert_allclose(metrics["target_mean"], np.mean(ys), rtol=1e-5)
@@ -105,12 +116,14 @@ def test_config_validation():
 
 
 # ----------------------------------------------------------- the losses, by hand
-def mfq_q(params, obs, mean_field):
-    return params * (jnp.sin(jnp.arange(9.0) * jnp.sum(obs, -1, keepdims=True)) + mean_field)
+def mfq_q(params, obs, mean_field, clock=None):
+    """A stand-in: params (sin(k Σ o) + ā)_k, plus 3 τ (the same for every action) with a clock."""
+    a = params * (jnp.sin(jnp.arange(9.0) * jnp.sum(obs, -1, keepdims=True)) + mean_field)
+    return a if clock is None else a + 3.0 * clock[..., None, None]
 
 
-def mfq_q_np(params, o, m):
-    return params * (np.sin(np.arange(9.0) * o.sum()) + m)
+def mfq_q_np(params, o, m, clock=0.0):
+    return params * (np.sin(np.arange(9.0) * o.sum()) + m) + 3.0 * clock
 
 
 def test_mfq_targets_are_the_boltzmann_value_at_the_teammates_next_mean_field():
@@ -129,7 +142,7 @@ def test_mfq_targets_are_the_boltzmann_value_at_the_teammates_next_mean_field():
         for i in range(N):
             mates = [j for j in range(N) if j != i and b_.next_alive[b, j]]
             m = mean_of(np.array(pi_next), mates)
-            q = mfq_q_np(0.7, b_.next_obs[b, i], m)
+            q = mfq_q_np(0.7, b_.next_obs[b, i], m, b_.next_clock[b])
             v = (softmax_np(q / temperature) * q).sum()
             keep = (1 - b_.terminated[b]) * b_.next_alive[b, i]
             close(y[b, i], b_.agent_reward[b, i] + GAMMA * keep * v)
@@ -146,7 +159,7 @@ def test_mfq_loss_is_the_weighted_td_error_of_each_alive_agent():
     for b in range(B):
         for i in range(N):
             m = mean_of(onehot[b], [j for j in range(N) if j != i and b_.alive[b, j]])
-            value = mfq_q_np(0.7, b_.obs[b, i], m)[index[b, i]]
+            value = mfq_q_np(0.7, b_.obs[b, i], m, b_.clock[b])[index[b, i]]
             close(q[b, i], value)
             total += b_.weights[b] * b_.alive[b, i] * (value - y_[b, i]) ** 2
     close(loss, total / b_.alive.sum())

@@ -50,8 +50,11 @@ def test_member_critic_field_term_is_linear_and_members_are_per_agent():
     obs = jax.random.normal(jax.random.key(3), (4, OBS))
     actions = jax.random.uniform(jax.random.key(4), (4, 2), minval=-1, maxval=1)
     order = jnp.array([2, 0, 3, 1])
-    p = critic.members(obs, actions)
-    np.testing.assert_allclose(critic.members(obs[order], actions[order]), p[order], rtol=1e-6)
+    clock = jnp.float32(0.6)
+    p = critic.members(obs, actions, clock)
+    reordered = critic.members(obs[order], actions[order], clock)
+    np.testing.assert_allclose(reordered, p[order], rtol=1e-6)
+    assert not np.allclose(critic.members(obs, actions, jnp.float32(0.1)), p)  # reads the clock
     q = critic.q(p, f(m1, jnp.float32(0.5)))
     assert q.shape == (4,)
 

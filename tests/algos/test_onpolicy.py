@@ -1,7 +1,6 @@
 """The on-policy building blocks: GAE by hand, minibatch epochs that visit every transition
 once per pass, and the squashed Gaussian's density."""
 
-import distrax
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -57,19 +56,17 @@ def test_an_agents_own_returns_end_where_it_is_caught():
     batch = make_batch(jax.random.key(0))._replace(
         agent_reward=jnp.asarray(r)[:, None],
         terminated=jnp.zeros((3, 1)),
-        done=jnp.zeros((3, 1)),
         next_alive=jnp.asarray(next_alive)[:, None],
     )
-    got_r, *ends = onpolicy.rewards("agent", batch)
+    got_r, ends = onpolicy.rewards("agent", batch)
     np.testing.assert_array_equal(np.asarray(got_r[:, 0]), r)
-    ends = [np.asarray(x[:, 0]) for x in ends]  # [T, N]
-    np.testing.assert_array_equal(ends[0], [[0, 0], [0, 1], [0, 1]])
-    np.testing.assert_array_equal(ends[1], ends[0])
+    ends = np.asarray(ends[:, 0])  # [T, N]
+    np.testing.assert_array_equal(ends, [[0, 0], [0, 1], [0, 1]])
     adv, _ = onpolicy.gae(
-        *(jnp.asarray(x)[:, None] for x in (r, v, v_next, ends[0], ends[1])), gamma=0.9, lam=0.8
+        *(jnp.asarray(x)[:, None] for x in (r, v, v_next, ends, ends)), gamma=0.9, lam=0.8
     )
     for i in range(2):
-        want = gae_by_hand(r[:, i], v[:, i], v_next[:, i], ends[0][:, i], ends[1][:, i], 0.9, 0.8)
+        want = gae_by_hand(r[:, i], v[:, i], v_next[:, i], ends[:, i], ends[:, i], 0.9, 0.8)
         np.testing.assert_allclose(np.asarray(adv[:, 0, i]), want, rtol=1e-6)
     np.testing.assert_allclose(float(adv[1, 0, 1]), 3.0 - 0.8, rtol=1e-6)  # r − V, no future
     np.testing.assert_allclose(  # step 0 carries step 1's advantage, nothing beyond it
@@ -87,17 +84,3 @@ def test_minibatch_epochs_visit_every_transition_once_per_pass():
         jax.random.key(0), data, 3, 4, step, jnp.zeros(12, jnp.int32)
     )
     assert np.all(np.asarray(counts) == 3) and float(metrics["size"]) == 3
-
-
-def test_tanh_gaussian_density_is_the_change_of_variables_and_finite_at_the_edges():
-    mean, log_std = jnp.array([0.3, -1.0]), jnp.array([-0.5, 0.2])
-    dist = onpolicy.tanh_gaussian(mean, log_std)
-    a = jnp.array([0.5, -0.9])
-    u = jnp.arctanh(a)
-    normal = distrax.Normal(mean, jnp.exp(log_std))
-    want = jnp.sum(normal.log_prob(u) - jnp.log(1 - a**2))
-    np.testing.assert_allclose(float(onpolicy.tanh_gaussian_log_prob(dist, a)), float(want), 1e-5)
-    edge = onpolicy.tanh_gaussian_log_prob(dist, jnp.array([1.0, -1.0]))
-    assert np.isfinite(float(edge))
-    samples = dist.sample(seed=jax.random.key(1), sample_shape=(1000,))
-    assert float(jnp.max(jnp.abs(samples))) <= 1.0

@@ -20,14 +20,15 @@ from tests.algos.conftest import (
     close,
     grid_batch,
     host,
+    jit_update,
 )
 from tests.helpers import numpy_dense, numpy_mlp
 
 SMALL = QMIXConfig(hidden=(16,), mixer_embed=8, hyper_hidden=8, gamma=0.9, egocentric=False)
 
 
-def mixer(seed=0):
-    return networks.QMixer(STATE, N, 8, 8, rngs=networks.Rngs(seed))
+def mixer(seed=0, width=STATE):
+    return networks.QMixer(width, N, 8, 8, rngs=networks.Rngs(seed))
 
 
 def mix_by_hand(net: networks.QMixer, q, state) -> float:
@@ -41,7 +42,7 @@ def mix_by_hand(net: networks.QMixer, q, state) -> float:
 @pytest.fixture(scope="module")
 def built():
     algo = make_qmix(SMALL, OBS, STATE, N)
-    return algo, algo.init(jax.random.key(0)), jax.jit(algo.update)
+    return algo, algo.init(jax.random.key(0)), jit_update(algo)
 
 
 def test_q_tot_is_monotonic_in_every_agents_q():
@@ -64,7 +65,7 @@ def test_mixer_computes_its_formula():
 
 
 def test_hand_computed_double_q_targets(built):
-    """y = R + γ (1 − terminated) Q̄_tot(s′, q̄′), q̄′_i = alive′_i Q_θ̄(o′_i, argmax Q_θ(o′_i)):
+    """y = R + γ (1 − terminated) Q̄_tot(s′, τ′, q̄′), q̄′_i = alive′_i Q_θ̄(o′_i, argmax Q_θ(o′_i)):
     the online network picks and the target network values (parameters perturbed so that
     the two differ)."""
     algo, state, update = built
@@ -77,13 +78,14 @@ def test_hand_computed_double_q_targets(built):
     agent_def, _ = networks.split(
         networks.Actor(OBS, (16,), 9, rngs=networks.Rngs(0), egocentric=False)
     )
-    mixer_def, _ = networks.split(mixer())
+    mixer_def, _ = networks.split(mixer(width=STATE + 1))  # the state and the clock
     online = networks.merge(agent_def, state.params["agent"])
     target = networks.merge(agent_def, state.target["agent"])
     target_mixer = networks.merge(mixer_def, state.target["mixer"])
     q_online = np.asarray(online(batch.next_obs))
     q_target = np.asarray(target(batch.next_obs))
-    next_alive, next_state = np.asarray(batch.next_alive), np.asarray(batch.next_state)
+    next_alive = np.asarray(batch.next_alive)
+    next_state = np.concatenate([batch.next_state, batch.next_clock[:, None]], -1)
     ys = []
     for b in range(B):
         q = np.array(
@@ -160,7 +162,7 @@ def test_qmix_targets_are_double_q_through_the_target_mixer():
         for i in np.flatnonzero(b_.next_alive[b]):
             pick = np.argmax(qmix_q_np(1.0, b_.next_obs[b, i]))  # the online network picks
             q_next += qmix_q_np(0.5, b_.next_obs[b, i])[pick]
-        q_tot = 1.5 * q_next + b_.next_state[b].sum()
+        q_tot = 1.5 * q_next + b_.next_state[b].sum() + b_.next_clock[b]  # the mixer reads τ′
         close(y[b], b_.reward[b] + GAMMA * (1 - b_.terminated[b]) * q_tot)
 
 
@@ -173,6 +175,7 @@ def test_qmix_loss_mixes_the_alive_agents_q_of_the_buffers_actions():
     want = [
         2.0 * sum(qmix_q_np(1.0, b_.obs[b, i])[index[b, i]] for i in np.flatnonzero(b_.alive[b]))
         + b_.state[b].sum()
+        + b_.clock[b]
         for b in range(B)
     ]
     close(q_tot, want)

@@ -23,6 +23,7 @@ from tests.algos.conftest import (
     batch_with_variety,
     close,
     host,
+    jit_update,
     make_batch,
     mean_of,
     random_actions,
@@ -48,7 +49,7 @@ def algo(request):
         target_noise=0.1 * (num_critics - 1),
     )
     algo = make_smfmarl(config, OBS, STATE, N)
-    return algo, algo.init(jax.random.key(0)), jax.jit(algo.update), config
+    return algo, algo.init(jax.random.key(0)), jit_update(algo), config
 
 
 def test_actor_term_of_agent_i_has_no_gradient_wrt_teammates():
@@ -75,7 +76,7 @@ def test_target_bootstraps_on_truncation_not_on_termination(algo):
 
 
 def test_hand_computed_target_and_priorities():
-    """K = 0: y = R + γ v̄(s′, m̄′, N′/N) and priority |y − v(s, m̄, N/N)|, m̄ the mean of the
+    """K = 0: y = R + γ v̄(s′, τ′, m̄′, N′/N) and priority |y − v(s, τ, m̄, N/N)|, m̄ the mean of the
     alive agents' member features φ(o_j, a_j) (the target actor's actions at s′)."""
     from jaxswarm.algos import networks
 
@@ -83,14 +84,15 @@ def test_hand_computed_target_and_priorities():
     algo = make_smfmarl(config, OBS, STATE, N)
     state = algo.init(jax.random.key(0))
     batch = make_batch(jax.random.key(4), reward=0.7)
-    _, metrics, priorities = jax.jit(algo.update)(state, batch, jax.random.key(5))
+    _, metrics, priorities = jit_update(algo)(state, batch, jax.random.key(5))
 
     critic_def, _ = networks.split(
         networks.MeanFieldCritic(
-            STATE, (16,), 8, 2, rngs=networks.Rngs(0), obs_dim=OBS, embed_dim=4
+            STATE + 1, (16,), 8, 2, rngs=networks.Rngs(0), obs_dim=OBS, embed_dim=4
         )
     )
     first = lambda p: jax.tree.map(lambda x: x[0], p)  # critics are stacked (num_critics)
+    timed = lambda s, c: jnp.concatenate([s, c[None]])  # the state and the clock
     target, critic = (
         networks.merge(critic_def, first(p)) for p in (state.critic_target, state.critic)
     )
@@ -102,13 +104,21 @@ def test_hand_computed_target_and_priorities():
         live = alive_next[b]
         mean_next = items_next[b][live].mean(0)
         v_next = float(
-            target(batch.next_state[b], jnp.asarray(mean_next), jnp.asarray(live.sum() / N))
+            target(
+                timed(batch.next_state[b], batch.next_clock[b]),
+                jnp.asarray(mean_next),
+                jnp.asarray(live.sum() / N),
+            )
         )
         y = 0.7 + 0.9 * v_next
         live_now = np.asarray(batch.alive[b])
         mean_now = items_now[b][live_now].mean(0)
         v_now = float(
-            critic(batch.state[b], jnp.asarray(mean_now), jnp.asarray(live_now.sum() / N))
+            critic(
+                timed(batch.state[b], batch.clock[b]),
+                jnp.asarray(mean_now),
+                jnp.asarray(live_now.sum() / N),
+            )
         )
         np.testing.assert_allclose(priorities[b], abs(y - v_now), rtol=1e-4, atol=1e-5)
         if b == 0:
@@ -141,7 +151,7 @@ def test_k0_is_plain_mean_field():
     algo = make_smfmarl(config, OBS, STATE, N)
     state = algo.init(jax.random.key(0))
     batch = make_batch(jax.random.key(10), terminated=1.0, reward=0.5)
-    _, metrics, priorities = jax.jit(algo.update)(state, batch, jax.random.key(11))
+    _, metrics, priorities = jit_update(algo)(state, batch, jax.random.key(11))
     # K = 0 regresses only v(s, ā, N_alive/N) onto y = R: the loss is the mean squared priority.
     np.testing.assert_allclose(metrics["critic_loss"], jnp.mean(priorities**2), rtol=1e-5)
     mean, count = team_mean(batch.actions, batch.alive)
@@ -162,19 +172,20 @@ def test_coalition_value_is_the_critic_at_the_coalitions_mean_field():
     algo = make_smfmarl(SMALL, OBS, STATE, N)
     state = algo.init(jax.random.key(0))
     batch = make_batch(jax.random.key(12))
-    obs, s, actions = batch.obs[0], batch.state[0], batch.actions[0]
-    value = algo.coalition_value(state, obs, s, actions)
+    obs, s, actions, clock = batch.obs[0], batch.state[0], batch.actions[0], batch.clock[0]
+    value = algo.coalition_value(state, obs, s, clock, actions)
     critic = networks.merge(
         networks.split(
             networks.MeanFieldCritic(
-                STATE, (16,), 8, 2, rngs=networks.Rngs(0), obs_dim=OBS, embed_dim=4
+                STATE + 1, (16,), 8, 2, rngs=networks.Rngs(0), obs_dim=OBS, embed_dim=4
             )
         )[0],
         jax.tree.map(lambda x: x[0], state.critic),
     )
     member = jnp.array([False, True, True, False])
     items = critic.items(obs, actions)
-    want = critic.head(critic.encode(s), items[1:3].mean(0), jnp.asarray(2 / N))
+    z = critic.encode(jnp.concatenate([s, clock[None]]))
+    want = critic.head(z, items[1:3].mean(0), jnp.asarray(2 / N))
     np.testing.assert_allclose(value(member), want, rtol=1e-5)
     # Sampled Shapley credits of the learnt value telescope to v(all alive) - v(empty).
     alive = batch.alive[0]
@@ -186,7 +197,7 @@ def test_coalition_value_is_the_critic_at_the_coalitions_mean_field():
 
 # ----------------------------------------------------------- the losses, by hand
 class FieldStandIn:
-    """v(s, m, c) = p Σ s + Σ m + 3 c, the coalition's items its actions."""
+    """v(s, τ, m, c) = p (Σ s + τ) + Σ m + 3 c, the coalition's items its actions."""
 
     def __init__(self, p):
         self.p = p
@@ -201,8 +212,8 @@ class FieldStandIn:
         return z[..., 0] + jnp.sum(mean, -1) + 3.0 * frac
 
 
-def v_np(p, state, members, actions):
-    return p * state.sum() + mean_of(actions, members).sum() + 3.0 * len(members) / N
+def v_np(p, state, clock, members, actions):
+    return p * (state.sum() + clock) + mean_of(actions, members).sum() + 3.0 * len(members) / N
 
 
 def coalition(masks, k, i):
@@ -218,10 +229,11 @@ def test_smfmarl_team_targets_bootstrap_the_grand_coalition_or_the_summed_credit
     b_, a_ = host(batch), np.asarray(a_next)
     for b in range(B):
         live = list(np.flatnonzero(b_.next_alive[b]))
-        if sum_td:  # Σ_i Q^sh_i telescopes to v(all alive) − v(∅): p Σ s′ cancels
-            v_next = v_np(0.0, b_.next_state[b], live, a_[b])
+        s, c = b_.next_state[b], b_.next_clock[b]
+        if sum_td:  # Σ_i Q^sh_i telescopes to v(all alive) − v(∅): p (Σ s′ + τ′) cancels
+            v_next = v_np(0.0, s, c, live, a_[b])
         else:
-            v_next = min(v_np(p, b_.next_state[b], live, a_[b]) for p in (1.0, 0.5))
+            v_next = min(v_np(p, s, c, live, a_[b]) for p in (1.0, 0.5))
         close(y[b], b_.reward[b] + GAMMA * (1 - b_.terminated[b]) * v_next)
 
 
@@ -235,15 +247,16 @@ def test_smfmarl_team_coalition_td_regresses_every_distinct_sampled_coalition_on
     for b in range(B):
         alive = np.flatnonzero(b_.alive[b])
         for p in (1.0, 0.5):
+            s, c = b_.state[b], b_.clock[b]
             errors = [
-                (v_np(p, b_.state[b], coalition(m_[b], k, i), b_.actions[b]) - y_[b]) ** 2
+                (v_np(p, s, c, coalition(m_[b], k, i), b_.actions[b]) - y_[b]) ** 2
                 for k in range(K)
                 for i in alive
             ]
-            grand = v_np(p, b_.state[b], list(alive), b_.actions[b])
+            grand = v_np(p, s, c, list(alive), b_.actions[b])
             total += b_.weights[b] * (sum(errors) + K * (grand - y_[b]) ** 2) / (K * len(alive) + K)
-        close(v_all[b], v_np(1.0, b_.state[b], list(alive), b_.actions[b]))
-        close(z[b], b_.state[b].sum())
+        close(v_all[b], v_np(1.0, b_.state[b], b_.clock[b], list(alive), b_.actions[b]))
+        close(z[b], b_.state[b].sum() + b_.clock[b])
     close(loss, total / B)
 
 
@@ -252,11 +265,11 @@ def test_smfmarl_team_actor_objective_values_agent_i_joining_its_sampled_coaliti
     masks = shapley.sample_masks(jax.random.key(28), batch.alive, K)
     actions = random_actions(29)
     critic = FieldStandIn(1.0)
-    z = critic.encode(batch.state)
+    z = critic.encode(jnp.concatenate([batch.state, batch.clock[:, None]], -1))
     obj = smfmarl_team.actor_objective(critic, z, batch, masks, actions)
     b_, m_, a_ = host(batch), np.asarray(masks), np.asarray(actions)
     values = [
-        v_np(1.0, b_.state[b], coalition(m_[b], k, i) + [i], a_[b])
+        v_np(1.0, b_.state[b], b_.clock[b], coalition(m_[b], k, i) + [i], a_[b])
         for b in range(B)
         for k in range(K)
         for i in np.flatnonzero(b_.alive[b])

@@ -46,8 +46,8 @@ def test_override_by_dotted_name():
         ({"select.score": "max"}, "select.score must be one of"),
         ({"replay.buffer_size": 16}, "replay.buffer_size must hold"),
         ({"smfmarl.gamma": 1.0}, "smfmarl.gamma"),
-        ({"algo": "mappo", "mappo.num_minibatches": 17}, "mappo.num_minibatches must be <="),
-        ({"coma.epsilon": 1.0}, "coma.epsilon must be in"),
+        ({"algo": "mappo", "mappo.num_minibatches": 6401}, "mappo.num_minibatches must be <="),
+        ({"coma.epsilon_end": 1.0}, "coma.epsilon_end must be in"),
         ({"mappo.clip_eps": 0.0}, "mappo.clip_eps must be > 0"),
         ({"coma.reward": "own"}, "coma.reward must be 'team' or 'agent'"),
         ({"learning_rate": 1.0}, "unknown config field"),
@@ -60,7 +60,7 @@ def test_bad_values_name_the_field(changes, message):
 
 def test_every_algorithm_section_is_registered_and_builds():
     assert sorted(ALGORITHMS) == [
-        "coma", "maddpg", "mappo", "mfac", "mfq", "qmix", "smfmarl", "sqddpg"
+        "coma", "ippo", "maddpg", "mappo", "mfac", "mfq", "qmix", "smfmarl", "sqddpg"
     ]  # fmt: skip
     for name, cls in ALGORITHMS.items():
         assert isinstance(getattr(TrainConfig(), name), cls)

@@ -18,11 +18,9 @@ from tests.helpers import tiny_config
 CONFIG = tiny_config(
     algo="mappo",
     **{"mappo.actor_hidden": (8,), "mappo.critic_hidden": (8,), "mappo.num_minibatches": 2},
-    **{"env.max_steps": 3},
+    **{"env.max_steps": 3, "mappo.rollout_len": 4},  # a phase of at least one episode
 )
-policy_kernel = lambda state: np.asarray(
-    state.algo.params["actor"]["mlp"]["layers"][0]["kernel"].value
-)
+policy_kernel = lambda state: np.asarray(state.algo.actor["mean"]["layers"][0]["kernel"].value)
 
 
 @pytest.fixture(scope="module")
@@ -90,11 +88,17 @@ def test_learner_trajectories_read_red_in_the_first_half_and_blue_in_the_second(
     terminated = jnp.array([[False, False, True, False], [False, False, False, False]])
     actions = jnp.zeros((steps, envs, 4, 2))
     items = Item(state, actions, reward, terminated, next_state)
-    batch = jax.jit(lambda items: learner_trajectories(env, params, items, 0.5))(items)
+    before = jnp.arange(steps * envs * 4 * 3, dtype=jnp.float32).reshape(steps, envs, 4, 3)
+    learn = lambda items, before: learner_trajectories(env, params, items, before, 0.5)
+    batch = jax.jit(learn)(items, before)
     assert batch.obs.shape == (steps, envs, 2, env.obs_dim)
     red, blue = reward[..., :2].sum(-1), reward[..., 2:].sum(-1)
     want = jnp.concatenate([red[:, :2], blue[:, 2:]], axis=1)
     np.testing.assert_allclose(np.asarray(batch.reward), 0.5 * np.asarray(want))
-    # done: eliminated (env 2, step 0) or truncated (the next state's t reaches max_steps 3)
-    np.testing.assert_array_equal(np.asarray(batch.done), [[0, 0, 1, 0], [0, 1, 0, 1]])
-    np.testing.assert_array_equal(np.asarray(batch.terminated), np.asarray(terminated, float))
+    last = jnp.concatenate([before[:, :2, :2], before[:, 2:, 2:]], axis=1)
+    np.testing.assert_array_equal(np.asarray(batch.last_actions), np.asarray(last))
+    # the return ends where a camp is eliminated (env 2, step 0) or at the time limit (the
+    # next state's t reaches max_steps 3), where the game pays its outcome
+    np.testing.assert_array_equal(np.asarray(batch.terminated), [[0, 0, 1, 0], [0, 1, 0, 1]])
+    np.testing.assert_allclose(np.asarray(batch.clock), 1.0)  # every state at t = 0
+    np.testing.assert_allclose(np.asarray(batch.next_clock), (3 - np.asarray(t)) / 3)
