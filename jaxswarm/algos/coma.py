@@ -21,7 +21,8 @@ critic at the actions taken,
 
 the phase's last step bootstrapping from an action sampled from π_ε at s′; the critic takes
 one RMSprop step (5e-4, decay 0.99, ε 1e-5 outside the root, clip 10) per time step, the
-phase's last step first, and the target critic is copied every 200 critic steps. Then the
+phase's last step first, and the target critic is copied after the first update that brings
+the critic 200 steps past the last copy (every 200 steps at the default T = 100). Then the
 actor takes one RMSprop step on −mean_alive A_i log π_ε(u_i|o_i) with the counterfactual
 advantage
 

@@ -1,4 +1,5 @@
-"""The discrete action grid of the value-based baselines (QMIX, MFQ) and what they share.
+"""The discrete action grid of the value-based baselines (QMIX, MFQ) and COMA's policy, and
+what they share.
 
 Nine actions, the grid {−1, 0, 1}² of the env's two continuous controls (roll command, speed
 command): index 3·(a₀ + 1) + (a₁ + 1), so index 4 is (0, 0), straight and level at mid speed.

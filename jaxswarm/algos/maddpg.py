@@ -25,8 +25,8 @@ actions); the shared trainer's update schedule (replay batches of 64, 16 updates
 steps where the reference updates a batch of 1024 every 100 steps) and a global-norm clip of
 the gradient (10, as every actor-critic here) where the reference clips each variable's norm
 at 0.5; Adam at the actor-critics' 1e-4 (actor) and 5e-4 (critic) where the reference's is
-1e-2 for both (set for MPE's small inputs: on the one-step credit task of
-tests/algos/test_learning.py on 15v15 states it learnt nothing in 2,000 updates, greedy error
+1e-2 for both (set for MPE's small inputs: on the one-step credit task of the learning tests,
+tests/algos/credit.py, on 15v15 states it learnt nothing in 2,000 updates, greedy error
 1.357 → 1.353, where 1e-4 / 5e-4 brought it to 0.347). The reference's other settings are the
 defaults: τ 0.01, γ 0.95, 64-64 layers, one critic without target smoothing, the actor's 1e-3
 L2 on its pre-tanh outputs. With `reward="team"` every agent's critic values the camp's reward

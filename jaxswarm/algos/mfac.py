@@ -12,8 +12,7 @@ the step has no future. The deterministic actor maximises Q_φ(o_i, μ_θ(o_i), 
 teammates' buffer actions in ā_{-i}, plus a small L2 on the pre-tanh outputs.
 
 Unlike SMFMARL it assigns credit by giving each agent only its own reward: no team critic, no
-coalitions. It is the "mean field" half of the method, and the baseline that shows whether a
-learning problem lies in the trainer or in the team credit signal.
+coalitions. It is the "mean field" half of the method.
 
 Reference: Yang et al. 2018, "Mean Field Multi-Agent Reinforcement Learning"; code mlii/mfrl
 (examples/battle_model/algo/ac.py). Departures, all deliberate: mfrl's MF-AC is on-policy

@@ -111,15 +111,16 @@ class Actor(nnx.Module):
 
 
 class MeanFieldCritic(nnx.Module):
-    """v_φ(s, m, c): an encoder of the team-centric global state, then a head on [h, m, c].
+    """v_φ(s, τ, m, c): an encoder of the team-centric global state with the episode clock
+    (its input [s, τ], `with_clock`), then a head on [h, m, c].
 
     The head's first layer is one dense layer on the concatenation [h, m, c], written as the
     sum of its h part and its (m, c) part, so that `encode(s)` runs once per state and `head`
     costs only O(head_width) per coalition (a critic evaluates 2·K·N coalitions per state;
     on a CPU the head's activations, not the encoder, set the cost of an update).
 
-    Shapes: s f32[..., state_dim] -> z f32[..., H]; head(z f32[..., H], m f32[..., item_dim],
-    c f32[...]) -> f32[...]; z broadcasts against the coalition axes.
+    Shapes: [s, τ] f32[..., state_dim + 1] -> z f32[..., H]; head(z f32[..., H], m
+    f32[..., item_dim], c f32[...]) -> f32[...]; z broadcasts against the coalition axes.
     """
 
     def __init__(

@@ -87,9 +87,12 @@ def gae(
         δ_t = r_t + γ (1 − terminated_t) V′_t − V_t,
         A_t = δ_t + γ λ (1 − done_t) A_{t+1},   A_T = 0,
 
-    V′_t the value of step t's real next state, so that a truncated episode and the last step
-    of the trajectory bootstrap from it and an eliminated camp does not. reward, terminated,
-    done f32[T, E]; value, next_value f32[T, E, ...] (e.g. one per agent). Returns
+    V′_t the value of step t's real next state, terminated_t where step t's return ends (no
+    bootstrap from V′_t) and done_t where its episode ends (no advantage carried back across
+    it); the phase's last step bootstraps. COMA and MAPPO pass `TeamBatch.terminated` (the
+    camp eliminated or the time limit) for both: no return crosses the game's outcome.
+    reward, terminated, done f32[T, E]; value, next_value f32[T, E, ...] (e.g. one per
+    agent). Returns
     (advantages, λ-returns A + V), both shaped like value.
     """
     reward, terminated, done = (_like(x, value) for x in (reward, terminated, done))

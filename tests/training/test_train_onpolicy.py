@@ -12,7 +12,7 @@ from jaxswarm.env import GLOBAL_DIM, PursuitEvasion
 from jaxswarm.evaluation.rollout import play_episode
 from jaxswarm.runs.load import load_policy
 from jaxswarm.runs.rundir import RunDir
-from jaxswarm.training.train import Item, learner_trajectories, make_train
+from jaxswarm.training.train import Item, learner_trajectories, make_collect, make_train
 from tests.helpers import tiny_config
 
 CONFIG = tiny_config(
@@ -102,3 +102,31 @@ def test_learner_trajectories_read_red_in_the_first_half_and_blue_in_the_second(
     np.testing.assert_array_equal(np.asarray(batch.terminated), [[0, 0, 1, 0], [0, 1, 0, 1]])
     np.testing.assert_allclose(np.asarray(batch.clock), 1.0)  # every state at t = 0
     np.testing.assert_allclose(np.asarray(batch.next_clock), (3 - np.asarray(t)) / 3)
+
+
+def test_an_on_policy_update_learns_from_a_whole_episode_of_staggered_envs():
+    """The batch of an on-policy update (its defaults: a phase of one episode length) holds
+    every step of the episode, and at each time step the envs are at different steps of
+    theirs: the update sees every phase of the game at once, never one slice of envs that run
+    in lockstep."""
+    max_steps, num_envs = 12, 8
+    config = tiny_config(
+        algo="mappo",
+        **{"mappo.actor_hidden": (8,), "mappo.critic_hidden": (8,)},
+        **{"env.max_steps": max_steps, "collect.num_envs": num_envs, "total_env_steps": 768},
+    )
+    trainer = make_train(config)
+    _, collect = make_collect(config, trainer.env, trainer.params, trainer.algo)
+
+    @jax.jit
+    def first_phase(key):
+        key_init, key_collect = jax.random.split(key)
+        state = trainer.init(key_init)
+        *_, items, before, _ = collect(state, key_collect, jnp.float32(0.5), jnp.bool_(False))
+        return learner_trajectories(trainer.env, trainer.params, items, before, 1.0).clock
+
+    clock = np.asarray(first_phase(jax.random.key(0)))
+    t = np.rint(max_steps * (1.0 - clock)).astype(int)  # [T, E] step counters
+    assert t.shape == (max_steps, num_envs)
+    assert set(t.ravel()) == set(range(max_steps))
+    assert all(len(set(row)) > 1 for row in t), t

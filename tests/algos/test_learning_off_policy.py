@@ -1,0 +1,36 @@
+"""Credit test of the off-policy algorithms (`tests/algos/credit.py`): each one's own update
+learns per-agent credit from the team reward on real 15v15 states."""
+
+import pytest
+
+from tests.algos import credit
+
+pytestmark = pytest.mark.slow
+
+# updates a run of the test takes: MADDPG's critic reads the 15 teammates' observations and
+# actions and is slowest to pick out the agent's own (its greedy error 0.40 after 1,500,
+# 0.19 after 5,000); the others pass with a margin at these
+UPDATES = {"smfmarl": 1500, "mfq": 1500, "mfac": 2500, "qmix": 2500, "maddpg": 4000}
+
+
+@pytest.fixture(scope="module")
+def task():
+    return credit.make_task()
+
+
+@pytest.mark.parametrize("name", sorted(UPDATES))
+def test_the_update_learns_each_agents_credit_from_the_team_reward(task, name):
+    before, after, blind = credit.learn(name, task, UPDATES[name])
+    print(f"{name}: greedy error {before:.3f} -> {after:.3f}, blind {blind:.3f}")
+    assert after < credit.PASS * blind, f"{name}: {before:.3f} -> {after:.3f}, blind {blind:.3f}"
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="SQDDPG's greedy error stays near the blind policy's or above it (0.49 after "
+    "1,500 updates, 1.10 after 5,000; 0.63 after 1,500 with each agent's input slots "
+    "rotated to put its own first, 0.55 with the rewards scaled by 0.1): not yet diagnosed",
+)
+def test_sqddpg_learns_each_agents_credit_from_the_team_reward(task):
+    before, after, blind = credit.learn("sqddpg", task, 1000)
+    assert after < credit.PASS * blind, f"sqddpg: {before:.3f} -> {after:.3f}, blind {blind:.3f}"

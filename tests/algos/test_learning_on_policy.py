@@ -1,0 +1,35 @@
+"""Credit test of the on-policy algorithms (`tests/algos/credit.py`): each one's own update
+learns per-agent credit from the team reward on real 15v15 states, from trajectories of
+`credit.T` time steps of `credit.BATCH` envs a batch."""
+
+import pytest
+
+from tests.algos import credit
+
+pytestmark = pytest.mark.slow
+
+UPDATES = {"mappo": 40, "ippo": 40}  # each takes 15 epochs on its batch
+
+
+@pytest.fixture(scope="module")
+def task():
+    return credit.make_task()
+
+
+@pytest.mark.parametrize("name", sorted(UPDATES))
+def test_the_update_learns_each_agents_credit_from_the_team_reward(task, name):
+    before, after, blind = credit.learn(name, task, UPDATES[name])
+    print(f"{name}: greedy error {before:.3f} -> {after:.3f}, blind {blind:.3f}")
+    assert after < credit.PASS * blind, f"{name}: {before:.3f} -> {after:.3f}, blind {blind:.3f}"
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="COMA's policy collapses to the best constant action: with the team reward its "
+    "critic does not rank an agent's actions by state (the critic's own argmax errs 0.46, "
+    "the blind policy's 0.46); with each agent's own reward it does (0.14 to 0.22) and the "
+    "policy still collapses",
+)
+def test_coma_learns_each_agents_credit_from_the_team_reward(task):
+    before, after, blind = credit.learn("coma", task, 300)
+    assert after < credit.PASS * blind, f"coma: {before:.3f} -> {after:.3f}, blind {blind:.3f}"
