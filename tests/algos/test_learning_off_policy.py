@@ -7,9 +7,8 @@ from tests.algos import credit
 
 pytestmark = pytest.mark.slow
 
-# updates a run of the test takes: MADDPG's critic reads the 15 teammates' observations and
-# actions and is slowest to pick out the agent's own (its greedy error 0.40 after 1,500,
-# 0.19 after 5,000); the others pass with a margin at these
+# updates a run of the test takes: MADDPG needs the most (its greedy error 0.40 after 1,500,
+# 0.19 after 4,000); each passes with a margin at these
 UPDATES = {"smfmarl": 1500, "mfq": 1500, "mfac": 2500, "qmix": 2500, "maddpg": 4000}
 
 
