@@ -9,9 +9,11 @@ module's own fixtures compile its algorithm once.
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from jaxswarm.algos import TeamBatch, discrete
 from jaxswarm.env import GLOBAL_DIM
+from tests.algos import credit
 
 N, OBS, B = 4, 6, 8  # agents a side, observation width, batch
 STATE = 2 * N * GLOBAL_DIM  # the team-centric global state of both camps
@@ -124,3 +126,9 @@ def mean_of(x, rows):
 def softmax_np(x):
     e = np.exp(x - x.max())
     return e / e.sum()
+
+
+@pytest.fixture(scope="module")
+def credit_task():
+    """The credit task's states (`tests/algos/credit.py`), built once per learning module."""
+    return credit.make_task()

@@ -119,3 +119,10 @@ def learn(name: str, task, updates: int) -> tuple[float, float, float]:
     state, _ = run(state, (jax.random.split(jax.random.key(2), updates), jnp.arange(updates)))
     after = greedy_error(algo, algo.policy_params(state), test)
     return before, after, blind_error(test, grid=name in GRID)
+
+
+def assert_learns(name: str, task, updates: int) -> None:
+    """`learn`, then the pass rule: the greedy error under PASS times the blind policy's."""
+    before, after, blind = learn(name, task, updates)
+    print(f"{name}: greedy error {before:.3f} -> {after:.3f}, blind {blind:.3f}")
+    assert after < PASS * blind, f"{name}: {before:.3f} -> {after:.3f}, blind {blind:.3f}"

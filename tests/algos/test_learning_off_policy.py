@@ -12,16 +12,9 @@ pytestmark = pytest.mark.slow
 UPDATES = {"smfmarl": 1500, "mfq": 1500, "mfac": 2500, "qmix": 2500, "maddpg": 4000}
 
 
-@pytest.fixture(scope="module")
-def task():
-    return credit.make_task()
-
-
 @pytest.mark.parametrize("name", sorted(UPDATES))
-def test_the_update_learns_each_agents_credit_from_the_team_reward(task, name):
-    before, after, blind = credit.learn(name, task, UPDATES[name])
-    print(f"{name}: greedy error {before:.3f} -> {after:.3f}, blind {blind:.3f}")
-    assert after < credit.PASS * blind, f"{name}: {before:.3f} -> {after:.3f}, blind {blind:.3f}"
+def test_the_update_learns_each_agents_credit_from_the_team_reward(credit_task, name):
+    credit.assert_learns(name, credit_task, UPDATES[name])
 
 
 @pytest.mark.xfail(
@@ -30,6 +23,5 @@ def test_the_update_learns_each_agents_credit_from_the_team_reward(task, name):
     "1,500 updates, 1.10 after 5,000; 0.63 after 1,500 with each agent's input slots "
     "rotated to put its own first, 0.55 with the rewards scaled by 0.1): not yet diagnosed",
 )
-def test_sqddpg_learns_each_agents_credit_from_the_team_reward(task):
-    before, after, blind = credit.learn("sqddpg", task, 1000)
-    assert after < credit.PASS * blind, f"sqddpg: {before:.3f} -> {after:.3f}, blind {blind:.3f}"
+def test_sqddpg_learns_each_agents_credit_from_the_team_reward(credit_task):
+    credit.assert_learns("sqddpg", credit_task, 1000)

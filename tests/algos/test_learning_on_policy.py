@@ -11,16 +11,9 @@ pytestmark = pytest.mark.slow
 UPDATES = {"mappo": 40, "ippo": 40}  # each takes 15 epochs on its batch
 
 
-@pytest.fixture(scope="module")
-def task():
-    return credit.make_task()
-
-
 @pytest.mark.parametrize("name", sorted(UPDATES))
-def test_the_update_learns_each_agents_credit_from_the_team_reward(task, name):
-    before, after, blind = credit.learn(name, task, UPDATES[name])
-    print(f"{name}: greedy error {before:.3f} -> {after:.3f}, blind {blind:.3f}")
-    assert after < credit.PASS * blind, f"{name}: {before:.3f} -> {after:.3f}, blind {blind:.3f}"
+def test_the_update_learns_each_agents_credit_from_the_team_reward(credit_task, name):
+    credit.assert_learns(name, credit_task, UPDATES[name])
 
 
 @pytest.mark.xfail(
@@ -30,6 +23,5 @@ def test_the_update_learns_each_agents_credit_from_the_team_reward(task, name):
     "the blind policy's 0.46); with each agent's own reward it does (0.14 to 0.22) and the "
     "policy still collapses",
 )
-def test_coma_learns_each_agents_credit_from_the_team_reward(task):
-    before, after, blind = credit.learn("coma", task, 300)
-    assert after < credit.PASS * blind, f"coma: {before:.3f} -> {after:.3f}, blind {blind:.3f}"
+def test_coma_learns_each_agents_credit_from_the_team_reward(credit_task):
+    credit.assert_learns("coma", credit_task, 300)
