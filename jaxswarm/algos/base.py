@@ -80,8 +80,8 @@ class TeamBatch(NamedTuple):
             Either way the return ends there: no bootstrap, and the next transition of a
             trajectory belongs to a new episode.
         clock: f32[B] the episode clock at the step, the fraction of max_steps left (1 at
-            the first step); next_clock after it (0 at the last). Every value function reads
-            it: the outcome is paid at the time limit.
+            the first step); next_clock after it (0 at the last); both 0 where the run's
+            `EnvConfig.clock` is off (the default). Every value function reads it.
         weights: f32[B] importance weights (all one without prioritised replay).
         last_actions: on-policy trajectories only (None in replay batches): f32[T, E, N,
             action_dim + 1] the actions the camp's agents took at the step before and a flag

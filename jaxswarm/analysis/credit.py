@@ -26,7 +26,7 @@ import numpy as np
 
 from jaxswarm.algos import shapley
 from jaxswarm.evaluation.rollout import play_episode
-from jaxswarm.training.train import episode_clock
+from jaxswarm.training.views import read_clock
 
 
 class CreditView(NamedTuple):
@@ -62,11 +62,13 @@ def episode_credit(
     key: jax.Array,
     team: int = 0,
     num_samples: int = 256,
+    clock: bool = False,
 ) -> dict[str, jax.Array]:
     """One episode of `policy` (policy_fn, params) as camp `team` against `opponent`, and the
     credit of each of the camp's UAVs at each step under `coalition_value` (as
     `Algorithm.coalition_value`) of `algo_state`. Pure and jittable; returns arrays for
-    `CreditView` (T = params.max_steps, steps after the end have no UAV alive)."""
+    `CreditView` (T = params.max_steps, steps after the end have no UAV alive). `clock` is
+    the run's `EnvConfig.clock`: whether its critic read the episode clock."""
     red, blue = (policy, opponent) if team == 0 else (opponent, policy)
     traj = play_episode(env, params, red, blue, key)
     own = slice(0, env.n_red) if team == 0 else slice(env.n_red, env.n_agents)
@@ -77,7 +79,7 @@ def episode_credit(
     global_state = jax.vmap(env.global_state, in_axes=(0, None, None))(states, team, params)
     global_state = global_state.reshape(global_state.shape[0], -1)
     actions = traj.actions[:, own]
-    clock = episode_clock(states.t, params)
+    clock = read_clock(states.t, params, clock)
 
     def step_credit(obs_t, state_t, clock_t, actions_t, alive_t, key_t):
         value = coalition_value(algo_state, obs_t, state_t, clock_t, actions_t)
@@ -137,6 +139,7 @@ def run_credit(
             key,
             team,
             num_samples,
+            trainer.config.env.clock,
         )
     )
     out = jax.device_get(fn(algo_state, policy[1], rival[1], jax.random.key(seed)))

@@ -41,16 +41,7 @@ from jaxswarm.env import GLOBAL_DIM, EnvParams, EnvState, PursuitEvasion, VecEnv
 from jaxswarm.training import opponents
 from jaxswarm.training.config import PER_ALPHA, PER_BETA, TrainConfig
 from jaxswarm.training.replay import Replay, make_replay
-
-
-class Item(NamedTuple):
-    """One env step in the replay buffer (all agents, both camps)."""
-
-    state: EnvState
-    actions: chex.Array  # f32[n, 2]
-    reward: chex.Array  # f32[n] every agent's reward (unscaled)
-    terminated: chex.Array  # bool[]
-    next_state: EnvState  # the real next state (before any auto-reset)
+from jaxswarm.training.views import Item, learner_trajectories, sides, team_view, unsides
 
 
 @struct.dataclass
@@ -93,61 +84,6 @@ def env_params(config: TrainConfig, env: PursuitEvasion) -> EnvParams:
         advantage_weight=config.env.advantage_weight,
         advantage_range=config.env.advantage_range,
     )
-
-
-def team_view(
-    env: PursuitEvasion,
-    params: EnvParams,
-    items: Item,
-    obs: chex.Array,
-    next_obs: chex.Array,
-    team: int,
-    reward_scale: float,
-) -> TeamBatch:
-    """The team transitions of `team` (0 red, 1 blue) in sampled items (leading batch axis);
-    obs / next_obs f32[B, n, obs_dim] are the items' observations of all agents."""
-    rows = slice(0, env.n_red) if team == 0 else slice(env.n_red, env.n_agents)
-    gstate = jax.vmap(env.global_state, in_axes=(0, None, None))
-    flat = lambda s: gstate(s, team, params).reshape(s.pos.shape[0], -1)
-    ended = items.terminated | (items.next_state.t >= params.max_steps)  # the return ends
-    return TeamBatch(
-        obs=obs[:, rows],
-        state=flat(items.state),
-        actions=items.actions[:, rows],
-        alive=items.state.alive[:, rows],
-        reward=reward_scale * jnp.sum(items.reward[:, rows], axis=-1),
-        agent_reward=reward_scale * items.reward[:, rows],
-        terminated=ended.astype(jnp.float32),
-        next_obs=next_obs[:, rows],
-        next_state=flat(items.next_state),
-        next_alive=items.next_state.alive[:, rows],
-        clock=episode_clock(items.state.t, params),
-        next_clock=episode_clock(items.next_state.t, params),
-        weights=jnp.ones(items.reward.shape[0]),
-    )
-
-
-def episode_clock(t: chex.Array, params: EnvParams) -> chex.Array:
-    """f32[...]: the fraction of the episode's max_steps left after t steps."""
-    return (params.max_steps - t).astype(jnp.float32) / params.max_steps
-
-
-def sides(x: chex.Array, n: int) -> tuple[chex.Array, chex.Array]:
-    """Split f32[E, 2n, ...] into (learner rows, opponent rows), each f32[E, n, ...]: the
-    learner is red in the first half of the envs and blue in the second."""
-    half = x.shape[0] // 2
-    red, blue = x[:, :n], x[:, n:]
-    learner = jnp.concatenate([red[:half], blue[half:]])
-    opponent = jnp.concatenate([blue[:half], red[half:]])
-    return learner, opponent
-
-
-def unsides(learner: chex.Array, opponent: chex.Array) -> chex.Array:
-    """Inverse of `sides`: f32[E, 2n, ...] with red rows first."""
-    half = learner.shape[0] // 2
-    red = jnp.concatenate([learner[:half], opponent[half:]])
-    blue = jnp.concatenate([opponent[:half], learner[half:]])
-    return jnp.concatenate([red, blue], axis=1)
 
 
 def make_collect(config: TrainConfig, env: PursuitEvasion, params: EnvParams, algo: Algorithm):
@@ -224,14 +160,14 @@ def make_learn(
     `updates_per_rollout` updates on batches from both camps' frames when `ready`, else
     nothing (zero metrics). `constrain` places each batch (`jaxswarm.training.sharding`)."""
     half_batch = config.replay.batch_size // 2
-    scale = config.env.reward_scale
+    scale, clock = config.env.reward_scale, config.env.clock
     observe = jax.vmap(env.observe, in_axes=(0, None))
 
     def sample_batch(buffer, key, beta):
         sample = replay.sample(buffer, key, beta)
         items = sample.items
         obs, next_obs = observe(items.state, params), observe(items.next_state, params)
-        views = [team_view(env, params, items, obs, next_obs, t, scale) for t in (0, 1)]
+        views = [team_view(env, params, items, obs, next_obs, t, scale, clock) for t in (0, 1)]
         batch = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), *views)
         weights = jnp.concatenate([sample.weights, sample.weights])
         return constrain(batch._replace(weights=weights)), sample.indices
@@ -259,28 +195,6 @@ def make_learn(
     return learn
 
 
-def learner_trajectories(
-    env: PursuitEvasion, params: EnvParams, items: Item, before: chex.Array, reward_scale: float
-) -> TeamBatch:
-    """The learner's team transitions [T, E] in collected items (time-major Item [T, E], and
-    `before` f32[T, E, n, 3] each step's flagged last actions): red in the first half of the
-    envs, blue in the second (`sides`)."""
-    steps, half = items.terminated.shape[0], items.terminated.shape[1] // 2
-    observe = jax.vmap(env.observe, in_axes=(0, None))
-
-    def camp(team, envs):
-        part = jax.tree.map(lambda x: x[:, envs].reshape((-1,) + x.shape[2:]), items)
-        obs, next_obs = observe(part.state, params), observe(part.next_state, params)
-        view = team_view(env, params, part, obs, next_obs, team, reward_scale)
-        rows = slice(0, env.n_red) if team == 0 else slice(env.n_red, env.n_agents)
-        last = before[:, envs, rows]
-        view = view._replace(last_actions=last.reshape((-1,) + last.shape[2:]))
-        return jax.tree.map(lambda x: x.reshape((steps, half) + x.shape[1:]), view)
-
-    red, blue = camp(0, slice(0, half)), camp(1, slice(half, None))
-    return jax.tree.map(lambda a, b: jnp.concatenate([a, b], axis=1), red, blue)
-
-
 def make_learn_on_policy(config: TrainConfig, env: PursuitEvasion, params: EnvParams, algo):
     """learn(algo_state, items, before, key, progress, ready) -> (algo_state, metrics): one
     on-policy update on the learner's trajectories in `items` (as collected, `before` their
@@ -288,7 +202,9 @@ def make_learn_on_policy(config: TrainConfig, env: PursuitEvasion, params: EnvPa
 
     def learn(algo_state, items, before, key, progress, ready):
         def update(algo_state):
-            batch = learner_trajectories(env, params, items, before, config.env.reward_scale)
+            batch = learner_trajectories(
+                env, params, items, before, config.env.reward_scale, config.env.clock
+            )
             algo_state, metrics, _ = algo.update(algo_state, batch, key, progress)
             return algo_state, metrics
 

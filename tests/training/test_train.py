@@ -8,7 +8,8 @@ import pytest
 
 from jaxswarm.algos import discrete
 from jaxswarm.training import opponents
-from jaxswarm.training.train import make_train, sides, team_view, unsides
+from jaxswarm.training.train import make_train
+from jaxswarm.training.views import sides, team_view, unsides
 from tests.helpers import tiny_config
 
 # QMIX (the trainer runs any algorithm alike; SMFMARL's run is the runner's tests'),
@@ -137,9 +138,22 @@ def test_team_view_reads_the_global_state_with_the_runs_params(run):
     items = jax.tree.map(lambda x: x[0, :5], buf)
     obs = jax.jit(jax.vmap(env.observe, in_axes=(0, None)))(items.state, trainer.params)
     small = trainer.params.replace(arena_half_size=500.0)
-    view = jax.jit(lambda p: team_view(env, p, items, obs, obs, 1, 0.1))
+    view = jax.jit(lambda p: team_view(env, p, items, obs, obs, 1, 0.1, True))
     views = [view(p) for p in (trainer.params, small)]
     dim = env.global_dim
     pos = lambda v: np.asarray(v.state).reshape(5, env.n_agents, dim)[..., :2]
     np.testing.assert_allclose(pos(views[1]), 2 * pos(views[0]), rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(views[0].reward, 0.1 * np.asarray(items.reward)[:, 2:].sum(-1))
+
+
+def test_team_view_reads_the_episode_clock_only_with_clock_on(run):
+    trainer, states, *_ = run
+    env, params = trainer.env, trainer.params
+    items = jax.tree.map(lambda x: x[0, :5], states[1].buffer.experience)
+    obs = jax.jit(jax.vmap(env.observe, in_axes=(0, None)))(items.state, params)
+    on, off = (team_view(env, params, items, obs, obs, 0, 1.0, c) for c in (True, False))
+    t = np.asarray(items.state.t)
+    np.testing.assert_allclose(on.clock, (params.max_steps - t) / params.max_steps, rtol=1e-6)
+    assert np.all(np.asarray(on.next_clock) < np.asarray(on.clock))
+    np.testing.assert_array_equal(off.clock, 0.0)
+    np.testing.assert_array_equal(off.next_clock, 0.0)

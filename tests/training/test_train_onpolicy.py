@@ -12,7 +12,8 @@ from jaxswarm.env import GLOBAL_DIM, PursuitEvasion
 from jaxswarm.evaluation.rollout import play_episode
 from jaxswarm.runs.load import load_policy
 from jaxswarm.runs.rundir import RunDir
-from jaxswarm.training.train import Item, learner_trajectories, make_collect, make_train
+from jaxswarm.training.train import make_collect, make_train
+from jaxswarm.training.views import Item, learner_trajectories
 from tests.helpers import tiny_config
 
 CONFIG = tiny_config(
@@ -89,7 +90,7 @@ def test_learner_trajectories_read_red_in_the_first_half_and_blue_in_the_second(
     actions = jnp.zeros((steps, envs, 4, 2))
     items = Item(state, actions, reward, terminated, next_state)
     before = jnp.arange(steps * envs * 4 * 3, dtype=jnp.float32).reshape(steps, envs, 4, 3)
-    learn = lambda items, before: learner_trajectories(env, params, items, before, 0.5)
+    learn = lambda items, before: learner_trajectories(env, params, items, before, 0.5, True)
     batch = jax.jit(learn)(items, before)
     assert batch.obs.shape == (steps, envs, 2, env.obs_dim)
     red, blue = reward[..., :2].sum(-1), reward[..., 2:].sum(-1)
@@ -123,7 +124,7 @@ def test_an_on_policy_update_learns_from_a_whole_episode_of_staggered_envs():
         key_init, key_collect = jax.random.split(key)
         state = trainer.init(key_init)
         *_, items, before, _ = collect(state, key_collect, jnp.float32(0.5), jnp.bool_(False))
-        return learner_trajectories(trainer.env, trainer.params, items, before, 1.0).clock
+        return learner_trajectories(trainer.env, trainer.params, items, before, 1.0, True).clock
 
     clock = np.asarray(first_phase(jax.random.key(0)))
     t = np.rint(max_steps * (1.0 - clock)).astype(int)  # [T, E] step counters
