@@ -10,6 +10,7 @@ branches on which one it runs.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
@@ -36,10 +37,20 @@ def check_config(config: Any, section: str, checks: list[tuple[bool, str]]) -> N
             raise ValueError(f"{section + '.' if section else ''}{message}, got {value!r}")
 
 
+@dataclasses.dataclass(frozen=True)
 class AlgorithmConfig:
     """Base of every algorithm's frozen config dataclass: its fields are the algorithm's own
     hyper-parameters (a section `--NAME.field` of `jaxswarm train`), validated in
-    `__post_init__`, and `build` makes the algorithm."""
+    `__post_init__`, and `build` makes the algorithm.
+
+    Attributes:
+        clock: the value functions read the episode clock, the fraction of max_steps left
+            (`TeamBatch.clock`); off (the default, for every algorithm: SMFMARL learns less
+            with it, docs/benchmarks.md "Learning"), that input reads 0. The time limit ends
+            the return either way.
+    """
+
+    clock: bool = False
 
     def build(self, obs_dim: int, state_dim: int, team_size: int) -> Algorithm:
         """The algorithm for camps of `team_size` agents with observations f32[obs_dim] and
@@ -81,7 +92,7 @@ class TeamBatch(NamedTuple):
             trajectory belongs to a new episode.
         clock: f32[B] the episode clock at the step, the fraction of max_steps left (1 at
             the first step); next_clock after it (0 at the last); both 0 where the run's
-            `EnvConfig.clock` is off (the default). Every value function reads it.
+            `AlgorithmConfig.clock` is off (the default). Every value function reads it.
         weights: f32[B] importance weights (all one without prioritised replay).
         last_actions: on-policy trajectories only (None in replay batches): f32[T, E, N,
             action_dim + 1] the actions the camp's agents took at the step before and a flag

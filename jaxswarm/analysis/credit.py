@@ -68,7 +68,7 @@ def episode_credit(
     credit of each of the camp's UAVs at each step under `coalition_value` (as
     `Algorithm.coalition_value`) of `algo_state`. Pure and jittable; returns arrays for
     `CreditView` (T = params.max_steps, steps after the end have no UAV alive). `clock` is
-    the run's `EnvConfig.clock`: whether its critic read the episode clock."""
+    the run's `AlgorithmConfig.clock`: whether its critic read the episode clock."""
     red, blue = (policy, opponent) if team == 0 else (opponent, policy)
     traj = play_episode(env, params, red, blue, key)
     own = slice(0, env.n_red) if team == 0 else slice(env.n_red, env.n_agents)
@@ -139,7 +139,7 @@ def run_credit(
             key,
             team,
             num_samples,
-            trainer.config.env.clock,
+            trainer.config.algo_config.clock,
         )
     )
     out = jax.device_get(fn(algo_state, policy[1], rival[1], jax.random.key(seed)))

@@ -52,9 +52,6 @@ class EnvConfig:
             (D_catch - dr) / D_catch, so that the term is positive within radar range; 0 keeps
             it as written (EnvParams; docs/design.md). Win / loss / draw do not depend on it.
         reward_scale: multiplies the team reward (sum over a camp's agents) before learning.
-        clock: every value function reads the episode clock, the fraction of max_steps left
-            (`TeamBatch.clock`); off (the default: SMFMARL learns less with it, docs/
-            benchmarks.md), that input reads 0. The time limit ends the return either way.
     """
 
     team_size: int = TEAM_SIZE
@@ -64,7 +61,6 @@ class EnvConfig:
     advantage_weight: float = EnvParams.advantage_weight
     advantage_range: float = EnvParams.advantage_range
     reward_scale: float = 0.1
-    clock: bool = False
 
     def __post_init__(self):
         check_config(

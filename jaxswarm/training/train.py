@@ -160,7 +160,7 @@ def make_learn(
     `updates_per_rollout` updates on batches from both camps' frames when `ready`, else
     nothing (zero metrics). `constrain` places each batch (`jaxswarm.training.sharding`)."""
     half_batch = config.replay.batch_size // 2
-    scale, clock = config.env.reward_scale, config.env.clock
+    scale, clock = config.env.reward_scale, config.algo_config.clock
     observe = jax.vmap(env.observe, in_axes=(0, None))
 
     def sample_batch(buffer, key, beta):
@@ -203,7 +203,7 @@ def make_learn_on_policy(config: TrainConfig, env: PursuitEvasion, params: EnvPa
     def learn(algo_state, items, before, key, progress, ready):
         def update(algo_state):
             batch = learner_trajectories(
-                env, params, items, before, config.env.reward_scale, config.env.clock
+                env, params, items, before, config.env.reward_scale, config.algo_config.clock
             )
             algo_state, metrics, _ = algo.update(algo_state, batch, key, progress)
             return algo_state, metrics

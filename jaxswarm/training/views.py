@@ -37,7 +37,7 @@ def team_view(
 ) -> TeamBatch:
     """The team transitions of `team` (0 red, 1 blue) in sampled items (leading batch axis);
     obs / next_obs f32[B, n, obs_dim] are the items' observations of all agents. With `clock`
-    off (`EnvConfig.clock`) the batch's episode clock reads 0."""
+    off (`AlgorithmConfig.clock`) the batch's episode clock reads 0."""
     rows = slice(0, env.n_red) if team == 0 else slice(env.n_red, env.n_agents)
     gstate = jax.vmap(env.global_state, in_axes=(0, None, None))
     flat = lambda s: gstate(s, team, params).reshape(s.pos.shape[0], -1)
