@@ -31,11 +31,11 @@ advantage
 each Q(x_t) the critic's just before its own step, which marginalises agent i's own action
 alone (no entropy term, as pymarl; `entropy_coef` adds one).
 
-Departures, all deliberate: a feed-forward actor on the observation (its body-frame
-features) without the last action or agent id (pymarl's agent is a GRU on observation, last
-action and id); the episode clock in the critic; a phase of every env's last `max_steps`
-steps (64 envs, staggered episodes) where pymarl learns from 8 whole episodes a batch; the
-trainer's self-play and exploring starts.
+Departures, all deliberate: a feed-forward actor on the observation (its body-frame features)
+without the last action or agent id (pymarl's agent is a GRU on observation, last action and id);
+the episode clock in the critic (with `clock` on; off by default it reads 0); a phase of every env's
+last `max_steps` steps (64 envs, staggered episodes) where pymarl learns from 8 whole episodes a
+batch; the trainer's self-play and exploring starts.
 """
 
 from __future__ import annotations

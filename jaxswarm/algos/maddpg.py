@@ -16,21 +16,20 @@ each alive agent i, Q_φ(o_i, μ_θ(o_i), o_{-i}, a_{-i}, τ) with the teammates
 as the reference's actor update does, so agent i's term sends gradient through a_i alone.
 
 Departures, all deliberate: one critic and one actor shared by the agents (the reference has a
-network per agent; the own-first slot tells the shared critic whose value it is, in place of
-a network of its own); the critic reads the teammates, not the opponents (the camp's agents
-are its learners); the episode clock is an input; a deterministic actor with Gaussian
-exploration noise and the observation's body-frame features (`egocentric`), as every
-deterministic actor here (the reference samples a Gaussian of learnt std for continuous
-actions); the shared trainer's update schedule (replay batches of 64, 16 updates per 512 env
-steps where the reference updates a batch of 1024 every 100 steps) and a global-norm clip of
-the gradient (10, as every actor-critic here) where the reference clips each variable's norm
-at 0.5; Adam at the actor-critics' 1e-4 (actor) and 5e-4 (critic) where the reference's is
-1e-2 for both (set for MPE's small inputs: on the one-step credit task of the learning tests,
-tests/algos/credit.py, on 15v15 states it learnt nothing in 2,000 updates, greedy error
-1.357 → 1.353, where 1e-4 / 5e-4 brought it to 0.347). The reference's other settings are the
-defaults: τ 0.01, γ 0.95, 64-64 layers, one critic without target smoothing, the actor's 1e-3
-L2 on its pre-tanh outputs. With `reward="team"` every agent's critic values the camp's reward
-instead of its own.
+network per agent; the own-first slot tells the shared critic whose value it is, in place of a
+network of its own); the critic reads the teammates, not the opponents (the camp's agents are its
+learners); the episode clock is an input (with `clock` on; off by default it reads 0); a
+deterministic actor with Gaussian exploration noise and the observation's body-frame features
+(`egocentric`), as every deterministic actor here (the reference samples a Gaussian of learnt std
+for continuous actions); the shared trainer's update schedule (replay batches of 64, 16 updates per
+512 env steps where the reference updates a batch of 1024 every 100 steps) and a global-norm clip of
+the gradient (10, as every actor-critic here) where the reference clips each variable's norm at 0.5;
+Adam at the actor-critics' 1e-4 (actor) and 5e-4 (critic) where the reference's is 1e-2 for both
+(set for MPE's small inputs: on the one-step credit task of the learning tests,
+tests/algos/credit.py, on 15v15 states it learnt nothing in 2,000 updates, greedy error 1.357 →
+1.353, where 1e-4 / 5e-4 brought it to 0.347). The reference's other settings are the defaults: τ
+0.01, γ 0.95, 64-64 layers, one critic without target smoothing, the actor's 1e-3 L2 on its pre-tanh
+outputs. With `reward="team"` every agent's critic values the camp's reward instead of its own.
 
 The losses are module-level functions of the critic `q(params, own f32[..., obs_width + 2],
 others f32[..., (N − 1)·(obs_width + 2)], clock f32[...]) -> f32[...]`.

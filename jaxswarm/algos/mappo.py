@@ -34,14 +34,14 @@ reads its death-masked input, as in the paper's SMAC runs).
 Networks (both): a LayerNorm of the input, hidden layers of 64 with ReLU and LayerNorm,
 orthogonal weights (gain √2; the policy's output 0.01), as the reference's MLP.
 
-Departures, all deliberate: feed-forward networks (the reference's default is recurrent: a
-GRU; its `use_recurrent_policy False` is this); the observation's body-frame features
-(`egocentric`), as every algorithm here; the agent-specific global state is this game's
-analogue of the reference's SMAC form (every UAV's features relative to the agent, its own
-observation and index); the episode clock in the value; the time limit ends the return (the
-reference's default too); one summed log-probability per agent (the reference's Box path
-copies it into every action dimension, scaling the policy loss by the action size); the
-trainer's self-play and exploring starts.
+Departures, all deliberate: feed-forward networks (the reference's default is recurrent: a GRU; its
+`use_recurrent_policy False` is this); the observation's body-frame features (`egocentric`), as
+every algorithm here; the agent-specific global state is this game's analogue of the reference's
+SMAC form (every UAV's features relative to the agent, its own observation and index); the episode
+clock in the value (with `clock` on; off by default it reads 0); the time limit ends the return (the
+reference's default too); one summed log-probability per agent (the reference's Box path copies it
+into every action dimension, scaling the policy loss by the action size); the trainer's self-play
+and exploring starts.
 """
 
 from __future__ import annotations

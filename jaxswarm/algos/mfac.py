@@ -15,13 +15,13 @@ Unlike SMFMARL it assigns credit by giving each agent only its own reward: no te
 coalitions. It is the "mean field" half of the method.
 
 Reference: Yang et al. 2018, "Mean Field Multi-Agent Reinforcement Learning"; code mlii/mfrl
-(examples/battle_model/algo/ac.py). Departures, all deliberate: mfrl's MF-AC is on-policy
-(A2C-like: a categorical actor on o_i alone, a state value V(o_i, ā) of the team's mean
-previous-step one-hot action, one full-batch step an episode, value and entropy weights 0.1
-and 0.08); this is its off-policy continuous-action form, a deterministic actor (DDPG) with
-an action value Q(o_i, a_i, ā_{-i}) of the alive teammates' current actions, on the replay
-buffer and the actor-critic recipe every deterministic actor here shares (twin critics,
-target smoothing, Gaussian exploration); the value reads the episode clock.
+(examples/battle_model/algo/ac.py). Departures, all deliberate: mfrl's MF-AC is on-policy (A2C-like:
+a categorical actor on o_i alone, a state value V(o_i, ā) of the team's mean previous-step one-hot
+action, one full-batch step an episode, value and entropy weights 0.1 and 0.08); this is its
+off-policy continuous-action form, a deterministic actor (DDPG) with an action value Q(o_i, a_i,
+ā_{-i}) of the alive teammates' current actions, on the replay buffer and the actor-critic recipe
+every deterministic actor here shares (twin critics, target smoothing, Gaussian exploration); the
+value reads the episode clock (with `clock` on; off by default it reads 0).
 
 The losses are module-level functions of a value function `q(params, obs f32[..., N, obs_dim],
 actions f32[..., N, 2], mean_others f32[..., N, 2], clock f32[...]) -> f32[..., N]`.

@@ -15,13 +15,13 @@ Boltzmann policies at the uniform mean field (a policy sees observations only, s
 every teammate, alive or not).
 
 Reference: Yang et al. 2018, "Mean Field Multi-Agent Reinforcement Learning"; code mlii/mfrl
-(examples/battle_model/algo/q_learning.py, base.py). Departures, all deliberate: the paper's
-target (the Boltzmann expectation above), where mfrl's code takes a double-DQN target; the
-mean field of the alive teammates' actions at the same step, without agent i (mfrl: the whole
-team's previous-step one-hot mean, the same for every agent); Boltzmann acting at temperature
-0.1 (mfrl's code acts greedily: its temperature is fixed when its graph is built); the clock
-term; transitions of agents removed in the step kept, with no future (mfrl masks them out);
-the observation's body-frame features and an MLP in place of MAgent's convolutional view;
+(examples/battle_model/algo/q_learning.py, base.py). Departures, all deliberate: the paper's target
+(the Boltzmann expectation above), where mfrl's code takes a double-DQN target; the mean field of
+the alive teammates' actions at the same step, without agent i (mfrl: the whole team's previous-step
+one-hot mean, the same for every agent); Boltzmann acting at temperature 0.1 (mfrl's code acts
+greedily: its temperature is fixed when its graph is built); the clock term (with `clock` on; off by
+default it reads 0); transitions of agents removed in the step kept, with no future (mfrl masks them
+out); the observation's body-frame features and an MLP in place of MAgent's convolutional view;
 mfrl's lr 1e-4, batch 64 and buffer 80k against the shared trainer's 5e-4, 64 and 500k.
 
 The losses are module-level functions of the network `q_values(params, obs f32[..., N,

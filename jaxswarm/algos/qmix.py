@@ -18,16 +18,16 @@ the team's (`networks.QMixer`). The TD target of the team reward is
 Reference: Rashid et al. 2018, "QMIX: Monotonic Value Function Factorisation for Deep
 Multi-Agent Reinforcement Learning"; code oxwhirl/pymarl (learners/q_learner.py,
 modules/mixers/qmix.py) and uoe-agents/epymarl. The mixer is pymarl's (embed 32, two-layer
-hypernetworks of 64 for W₁ and w₂, a linear b₁, a V(s) head for b₂). Departures, all
-deliberate: a feed-forward agent network on the observation (its body-frame features) without
-the last action or the agent id (pymarl's agent is a GRU on observation, last action and id;
-EPyMARL's default is feed-forward without the last action); the mixer also reads the episode
-clock (the agents' utilities stay observation-only, so the greedy policy needs no clock);
-Adam (EPyMARL) where pymarl uses RMSprop; Polyak targets (τ 0.005 an update) where pymarl
-copies them every 200 episodes; replayed team transitions where pymarl replays batches of 32
-whole episodes; ε annealed over 30% of the run where pymarl anneals it over its first 50k env
-steps; γ 0.95 (pymarl: 0.99); the q_i of UAVs not alive zeroed (SMAC's dead agents can only
-take the no-op).
+hypernetworks of 64 for W₁ and w₂, a linear b₁, a V(s) head for b₂). Departures, all deliberate:
+a feed-forward agent network on the observation (its body-frame features) without the last
+action or the agent id (pymarl's agent is a GRU on observation, last action and id; EPyMARL's
+default is feed-forward without the last action); the mixer also reads the episode clock with
+`clock` on (off by default it reads 0; the agents' utilities stay observation-only, so the
+greedy policy needs no clock); Adam (EPyMARL) where pymarl uses RMSprop; Polyak targets (τ 0.005
+an update) where pymarl copies them every 200 episodes; replayed team transitions where pymarl
+replays batches of 32 whole episodes; ε annealed over 30% of the run where pymarl anneals it
+over its first 50k env steps; γ 0.95 (pymarl: 0.99); the q_i of UAVs not alive zeroed (SMAC's
+dead agents can only take the no-op).
 
 The losses are module-level functions of the agent network `q_values(agent params, obs
 f32[..., obs_dim]) -> f32[..., 9]` and the mixer `mix(mixer params, q f32[B, N], state f32[B,

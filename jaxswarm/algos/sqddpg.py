@@ -20,15 +20,15 @@ alive agent i, Q^Φ_i(o, a) with every agent's action from the current actor, th
 held fixed (the reference's actor update: the current policies' actions, gradient to agent
 i's policy alone).
 
-Departures, all deliberate: one Φ̂ and one actor shared by the agents (the reference has a
-network per agent), so Φ̂ also reads one-hot i; the membership flags (the reference only
-zeroes the actions outside the coalition: with continuous actions a zero is a real action);
-the episode clock is an input; a deterministic actor with Gaussian exploration (the
-reference's continuous path is untested; its runs sample Gumbel-softmax actions); the shared
-actor-critic recipe and update schedule (twin critics, target smoothing, one critic step per
-actor step, where the reference takes ten critic steps and one actor step every 100 env steps,
-soft targets τ 0.1 every 200 steps and clamps each gradient element at ±1); K = 2 samples,
-as SMFMARL's (the reference uses 1, and 5 in cooperative navigation).
+Departures, all deliberate: one Φ̂ and one actor shared by the agents (the reference has a network
+per agent), so Φ̂ also reads one-hot i; the membership flags (the reference only zeroes the actions
+outside the coalition: with continuous actions a zero is a real action); the episode clock is an
+input (with `clock` on; off by default it reads 0); a deterministic actor with Gaussian exploration
+(the reference's continuous path is untested; its runs sample Gumbel-softmax actions); the shared
+actor-critic recipe and update schedule (twin critics, target smoothing, one critic step per actor
+step, where the reference takes ten critic steps and one actor step every 100 env steps, soft
+targets τ 0.1 every 200 steps and clamps each gradient element at ±1); K = 2 samples, as SMFMARL's
+(the reference uses 1, and 5 in cooperative navigation).
 
 Φ̂ reads the whole joint action, so its input and the number of evaluations (K · N per state)
 grow with the team; SMFMARL's coalition enters only through its mean field.

@@ -21,7 +21,8 @@ def test_the_update_learns_each_agents_credit_from_the_team_reward(credit_task, 
     strict=True,
     reason="SQDDPG's greedy error stays near the blind policy's or above it (0.49 after "
     "1,500 updates, 1.10 after 5,000; 0.63 after 1,500 with each agent's input slots "
-    "rotated to put its own first, 0.55 with the rewards scaled by 0.1): not yet diagnosed",
+    "rotated to put its own first, 0.55 with the rewards scaled by 0.1, 0.49 with the actor "
+    "ascending the team's sum of Shapley Q-values): not yet diagnosed",
 )
 def test_sqddpg_learns_each_agents_credit_from_the_team_reward(credit_task):
     credit.assert_learns("sqddpg", credit_task, 1000)

@@ -18,10 +18,9 @@ def test_the_update_learns_each_agents_credit_from_the_team_reward(credit_task, 
 
 @pytest.mark.xfail(
     strict=True,
-    reason="COMA's policy collapses to the best constant action: with the team reward its "
-    "critic does not rank an agent's actions by state (the critic's own argmax errs 0.46, "
-    "the blind policy's 0.46); with each agent's own reward it does (0.14 to 0.22) and the "
-    "policy still collapses",
+    reason="COMA's softmax policy gradient settles on the best constant action, also with "
+    "one agent in play and with an oracle critic (the true action values), whatever its "
+    "optimiser or step (docs/benchmarks.md, Baselines)",
 )
 def test_coma_learns_each_agents_credit_from_the_team_reward(credit_task):
     credit.assert_learns("coma", credit_task, 300)
