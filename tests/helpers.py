@@ -90,3 +90,24 @@ def numpy_mlp(mlp, x):
     for layer in hidden:
         x = np.maximum(numpy_dense(layer, x), 0)
     return numpy_dense(last, x)
+
+
+def make_run(path, algo, **changes):
+    """A run directory as `jaxswarm train` leaves it, with an untrained policy: config.json and a
+    checkpoint whose "policy" item is the algorithm's initial policy of each seed."""
+    import jax
+
+    from jaxswarm.runs import runner
+    from jaxswarm.runs.rundir import RunDir
+    from jaxswarm.training.train import make_train
+
+    config = tiny_config(algo=algo, out=str(path), **changes)
+    runner.open_run_dir(RunDir(str(path)), config)
+    algo = make_train(config).algo
+    keys = jax.random.split(jax.random.key(7), config.num_seeds)
+    policy = jax.vmap(lambda k: algo.policy_params(algo.init(k)))(keys)
+    ckpt = RunDir(str(path)).checkpointer()
+    ckpt.save(1, {"step": jnp.zeros(1)}, policy)
+    ckpt.wait()
+    ckpt.close()
+    return str(path)

@@ -182,8 +182,30 @@ CLI = [
         2,
     ),
     (
+        "tournament zoo:none",
+        "jaxswarm tournament: error: no shipped policy 'none' (jaxswarm.runs.zoo.shipped() lists "
+        "them)",
+        2,
+    ),
+    (
+        "tournament EMPTY/run.npz",
+        "jaxswarm tournament: error: no policy file EMPTY/run.npz",
+        2,
+    ),
+    (
+        "export EMPTY",
+        "jaxswarm export: error: EMPTY is not a training run (no config.json)",
+        2,
+    ),
+    (
+        "export RUN --out RUN.zip",
+        "jaxswarm export: error: a policy file ends in .npz, got RUN.zip",
+        2,
+    ),
+    (
         "fly",
-        "jaxswarm: error: unknown command 'fly'; choose from ['render', 'tournament', 'train']",
+        "jaxswarm: error: unknown command 'fly'; choose from ['export', 'render', 'tournament', "
+        "'train']",
         2,
     ),
 ]
@@ -340,7 +362,8 @@ BAD = {"pickle", "cloudpickle", "dill", "shelve", "marshal", "eval", "exec", "al
 
 
 def test_no_module_reads_with_pickle_or_eval():
-    """Checkpoints are orbax arrays and configs JSON: no code path unpickles or evaluates."""
+    """Checkpoints are orbax arrays, policy files NumPy arrays and configs JSON: no code path
+    unpickles or evaluates."""
     import ast
 
     package = pathlib.Path(jaxswarm.__file__).parent

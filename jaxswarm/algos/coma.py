@@ -184,6 +184,22 @@ def actor_loss(pi, actor, batch: TeamBatch, q: chex.Array, entropy_coef: float):
     return -common.masked_mean(objective, batch.alive), advantage
 
 
+def rmsprop(lr: float, grad_clip: float) -> optax.GradientTransformation:
+    """pymarl's optimiser: RMSprop (decay 0.99, ε 1e-5 outside the root) after a global-norm
+    clip."""
+    return optax.chain(
+        optax.clip_by_global_norm(grad_clip),
+        optax.rmsprop(lr, decay=0.99, eps=1e-5, eps_in_sqrt=False),
+    )
+
+
+def make_actor(config: COMAConfig, obs_dim: int, rngs: networks.Rngs) -> networks.Actor:
+    """The policy network: the logits f32[..., 9] of an observation f32[..., obs_dim]."""
+    return networks.Actor(
+        obs_dim, config.actor_hidden, NUM_ACTIONS, rngs=rngs, egocentric=config.egocentric
+    )
+
+
 def make_coma(config: COMAConfig, obs_dim: int, state_dim: int, team_size: int) -> Algorithm:
     """COMA for camps of `team_size` agents with observations f32[obs_dim] and flattened
     team-centric global states f32[state_dim]."""
@@ -193,18 +209,13 @@ def make_coma(config: COMAConfig, obs_dim: int, state_dim: int, team_size: int) 
 
     def make(key: chex.PRNGKey):
         rngs = networks.Rngs(key)
-        actor = networks.Actor(
-            obs_dim, config.actor_hidden, NUM_ACTIONS, rngs=rngs, egocentric=config.egocentric
-        )
+        actor = make_actor(config, obs_dim, rngs)
         critic = networks.MLP([critic_width, *config.critic_hidden, NUM_ACTIONS], rngs=rngs)
         return networks.split(actor), networks.split(critic)
 
     (actor_def, _), (critic_def, _) = make(jax.random.key(0))
-    rmsprop = lambda lr: optax.chain(
-        optax.clip_by_global_norm(config.grad_clip),
-        optax.rmsprop(lr, decay=0.99, eps=1e-5, eps_in_sqrt=False),
-    )
-    actor_tx, critic_tx = rmsprop(config.actor_lr), rmsprop(config.critic_lr)
+    actor_tx = rmsprop(config.actor_lr, config.grad_clip)
+    critic_tx = rmsprop(config.critic_lr, config.grad_clip)
 
     def pi(actor, obs, epsilon) -> distrax.Categorical:
         """The sampling policy: the softmax of the logits with the ε floor mixed in."""

@@ -4,7 +4,8 @@ reference policies, as the paper's 200-episode head-to-head (Fig. 3), with inter
     jaxswarm tournament runs/smfmarl-seed0 runs/qmix-seed0 runs/maddpg-seed0 --episodes 200
 
 Each run directory's output policy (`jaxswarm.load_policy`, any algorithm, discrete or
-continuous; each seed's, named `run/seedN`, for a run of several vmapped seeds) and each
+continuous; each seed's, named `run/seedN`, for a run of several vmapped seeds), each policy
+file's (`jaxswarm.runs.zoo`: `zoo:NAME` or `FILE.npz`, named NAME or FILE) and each
 reference policy is an entrant; every pairing plays `episodes` episodes,
 half with each entrant as red, all pairings in one batched rollout. The runs must share the
 game (team size, observation slots, episode length). Writes to `out`:
@@ -29,6 +30,7 @@ from typing import Any
 import tyro
 
 from jaxswarm.evaluation.policies import REFERENCE_POLICIES
+from jaxswarm.runs import zoo
 from jaxswarm.runs.rundir import RunDir
 
 GAME = ("team_size", "n_obs", "n_obs_allies", "max_steps")  # EnvConfig fields a game is
@@ -39,7 +41,7 @@ class TournamentConfig:
     """Play every trained run's output policy against every other and the reference policies."""
 
     runs: tyro.conf.Positional[tuple[str, ...]] = ()
-    """run directories of `jaxswarm train` (at least one)."""
+    """run directories of `jaxswarm train` or policy files (zoo:NAME, FILE.npz); at least one."""
     episodes: int = 200
     """episodes per pairing (even: half with each side as red)."""
     references: tuple[str, ...] = ("random", "pursuit")
@@ -62,13 +64,19 @@ class TournamentConfig:
         if len(self.runs) + len(self.references) < 2:
             raise ValueError("a tournament needs two entrants: add a run or a reference policy")
         for run in self.runs:
-            if not RunDir(run).is_run():
+            if zoo.is_policy_file(run):
+                try:
+                    zoo.path_of(run)
+                except FileNotFoundError as err:
+                    raise ValueError(str(err)) from None
+            elif not RunDir(run).is_run():
                 raise ValueError(f"{run} is not a training run (no config.json)")
 
 
 def entrant_names(runs: tuple[str, ...]) -> list[str]:
-    """Each run's directory name, with its parents' until the names are distinct."""
-    parts = [os.path.normpath(os.path.abspath(run)).split(os.sep) for run in runs]
+    """Each run's directory name (a policy file's name without .npz), with its parents' until
+    the names are distinct."""
+    parts = [os.path.normpath(os.path.abspath(zoo.label(run))).split(os.sep) for run in runs]
     depth = 1
     while True:
         names = ["/".join(p[-depth:]) for p in parts]
@@ -83,7 +91,10 @@ def load_game(runs: tuple[str, ...]) -> tuple[Any, Any, list]:
     from jaxswarm.env import PursuitEvasion
     from jaxswarm.training.train import env_params
 
-    configs = [RunDir(run).read_config() for run in runs]
+    configs = [
+        zoo.read_config(run) if zoo.is_policy_file(run) else RunDir(run).read_config()
+        for run in runs
+    ]
     first = configs[0].env
     for run, config in zip(runs[1:], configs[1:]):
         for field in GAME:
@@ -104,7 +115,7 @@ def load_entrants(cfg: TournamentConfig) -> tuple[Any, Any, dict]:
     env, params, configs = load_game(cfg.runs)
     entrants = {}
     for name, run, config in zip(entrant_names(cfg.runs), cfg.runs, configs):
-        if config.num_seeds == 1:
+        if config.num_seeds == 1 or zoo.is_policy_file(run):
             entrants[name] = load_policy(run)
             continue
         for i in range(config.num_seeds):  # a run of vmapped seeds enters once per seed

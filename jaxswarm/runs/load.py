@@ -1,5 +1,6 @@
 """Trained policies and learners from run directories: `load_policy("runs/train")` gives the
-run's output policy, `load_learner` its critics too, `load_run_state` the whole checkpoint.
+run's output policy (or a policy file's, `jaxswarm.runs.zoo`), `load_learner` its critics too,
+`load_run_state` the whole checkpoint.
 """
 
 from __future__ import annotations
@@ -8,6 +9,7 @@ from typing import Any
 
 import jax
 
+from jaxswarm.runs import zoo
 from jaxswarm.runs.programs import RunState, make_init
 from jaxswarm.runs.rundir import RunDir
 from jaxswarm.training.config import TrainConfig
@@ -23,12 +25,19 @@ def load_trainer(run_dir: str, seed_index: int = 0) -> tuple[TrainConfig, Traine
 
 
 def load_policy(run_dir: str, seed_index: int = 0):
-    """(policy_fn, params) of the last checkpoint of a training run directory.
+    """(policy_fn, params) of the output policy of a training run directory (its last
+    checkpoint's), or of a policy file (`jaxswarm.runs.zoo`: "zoo:NAME" for one shipped in
+    the package, or a path ending in .npz).
 
     policy_fn(params, obs f32[n_team, obs_dim], key) -> actions f32[n_team, 2], the greedy
     policy, in the same form as the reference policies of `jaxswarm.evaluation.policies`. A
-    run over several seeds holds one policy per seed: `seed_index` picks one.
+    run over several seeds holds one policy per seed: `seed_index` picks one (a policy file
+    holds one).
     """
+    if zoo.is_policy_file(run_dir):
+        if seed_index:
+            raise ValueError(f"{run_dir} holds one policy: seed_index must be 0")
+        return zoo.load_policy_file(run_dir)
     config, trainer = load_trainer(run_dir, seed_index)
     return trainer.algo.policy, _output_policy(run_dir, config, trainer, seed_index)
 

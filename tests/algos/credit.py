@@ -13,11 +13,15 @@ policy and fails. On-policy algorithms learn from trajectories of `T` such time 
 batch, as their phases are in a run.
 """
 
+import types
+
+import distrax
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optax
 
-from jaxswarm.algos import TeamBatch, discrete
+from jaxswarm.algos import TeamBatch, coma, discrete, networks
 from jaxswarm.env import GLOBAL_DIM, PursuitEvasion
 from jaxswarm.evaluation.policies import REFERENCE_POLICIES
 from jaxswarm.evaluation.rollout import play_episode
@@ -126,3 +130,54 @@ def assert_learns(name: str, task, updates: int) -> None:
     before, after, blind = learn(name, task, updates)
     print(f"{name}: greedy error {before:.3f} -> {after:.3f}, blind {blind:.3f}")
     assert after < PASS * blind, f"{name}: {before:.3f} -> {after:.3f}, blind {blind:.3f}"
+
+
+def fit_grid_actor(task, loss: str, updates: int) -> tuple[float, float]:
+    """(greedy error, the share of the held-out agent-states that take the most common greedy
+    action) after `updates` steps of COMA's actor network and optimiser, with its default
+    config, on batches of the train states, of `loss`:
+
+    - "coma": COMA's actor loss (`coma.actor_loss`, the counterfactual advantage, its ε
+      schedule over the test) fed the true action values in place of its critic's. Agent i's
+      value of grid action a is −|a − pursuit(o_i)|², the team reward with agent i acting a,
+      less its teammates' terms (which the counterfactual advantage cancels);
+    - "cross_entropy": the cross-entropy of the softmax policy to each agent's best grid
+      action.
+    """
+    env, train, test = task
+    config = TrainConfig().coma
+    actor_def, params = networks.split(coma.make_actor(config, env.obs_dim, networks.Rngs(0)))
+    logits = lambda p, obs: networks.merge(actor_def, p)(obs)
+    tx = coma.rmsprop(config.actor_lr, config.grad_clip)
+    grid = discrete.to_action(jnp.arange(discrete.NUM_ACTIONS))
+
+    def objective(p, key, progress):
+        key_rows, key_act = jax.random.split(key)
+        rows = jax.random.randint(key_rows, (T * BATCH,), 0, train[0].shape[0])
+        obs, _, alive, target, _ = (x[rows] for x in train)
+        values = -jnp.sum((grid - target[..., None, :]) ** 2, -1)  # [B, N, 9]
+        if loss == "cross_entropy":
+            log_p = jax.nn.log_softmax(logits(p, obs), -1)
+            best = discrete.taken(log_p, jnp.argmax(values, -1))
+            return -jnp.sum(best * alive) / jnp.sum(alive)
+        epsilon = config.epsilon(progress)
+        pi = lambda a, o: distrax.Categorical(
+            probs=(1 - epsilon) * jax.nn.softmax(logits(a, o), -1) + epsilon / discrete.NUM_ACTIONS
+        )
+        actions = discrete.to_action(pi(p, obs).sample(seed=key_act))
+        batch = types.SimpleNamespace(obs=obs, actions=actions, alive=alive)
+        return coma.actor_loss(pi, p, batch, values, config.entropy_coef)[0]
+
+    def step(carry, xs):
+        p, opt = carry
+        grads = jax.grad(objective)(p, *xs)
+        updates_, opt = tx.update(grads, opt, p)
+        return (optax.apply_updates(p, updates_), opt), None
+
+    xs = (jax.random.split(jax.random.key(3), updates), jnp.arange(updates) / updates)
+    (params, _), _ = jax.jit(lambda c: jax.lax.scan(step, c, xs))((params, tx.init(params)))
+    obs, _, alive, target, _ = test
+    greedy = jnp.argmax(logits(params, obs), -1)
+    error = jnp.sum((discrete.to_action(greedy) - target) ** 2, -1)
+    counts = np.bincount(np.asarray(greedy)[np.asarray(alive)], minlength=discrete.NUM_ACTIONS)
+    return float(jnp.sum(error * alive) / jnp.sum(alive)), float(counts.max() / counts.sum())

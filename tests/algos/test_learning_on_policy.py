@@ -19,8 +19,22 @@ def test_the_update_learns_each_agents_credit_from_the_team_reward(credit_task, 
 @pytest.mark.xfail(
     strict=True,
     reason="COMA's softmax policy gradient settles on the best constant action, also with "
-    "one agent in play and with an oracle critic (the true action values), whatever its "
+    "one agent in play and given the true action values (the test below), whatever its "
     "optimiser or step (docs/benchmarks.md, Baselines)",
 )
 def test_coma_learns_each_agents_credit_from_the_team_reward(credit_task):
     credit.assert_learns("coma", credit_task, 300)
+
+
+def test_comas_actor_update_settles_on_one_action_given_the_true_action_values(credit_task):
+    """Where COMA's collapse lies: its actor update alone, fed the credit task's true action
+    values in place of its critic's, takes one action in every held-out state (the best
+    constant action's error), while the same network and optimiser fitted by cross-entropy to
+    each state's best action learn a state-dependent policy that passes the credit test."""
+    blind = credit.blind_error(credit_task[2], grid=True)
+    error, share = credit.fit_grid_actor(credit_task, "coma", 300)
+    print(f"coma's actor loss: greedy error {error:.3f}, top action share {share:.3f}")
+    assert share == 1.0 and abs(error - blind) < 1e-6
+    error, share = credit.fit_grid_actor(credit_task, "cross_entropy", 300)
+    print(f"cross-entropy: greedy error {error:.3f}, top action share {share:.3f}")
+    assert error < credit.PASS * blind and share < 0.75

@@ -11,28 +11,9 @@ import pytest
 from jaxswarm.analysis.tournament import TournamentConfig, entrant_names, load_entrants
 from jaxswarm.cli import main
 from jaxswarm.evaluation.evaluate import match
-from jaxswarm.runs import runner
-from jaxswarm.runs.rundir import RunDir
-from tests.helpers import tiny_config
+from tests.helpers import make_run
 
 EPISODES = 4
-
-
-def make_run(path, algo, **changes):
-    """A run directory as `jaxswarm train` leaves it, with an untrained policy: config.json and a
-    checkpoint whose "policy" item is the algorithm's initial policy of each seed."""
-    from jaxswarm.training.train import make_train
-
-    config = tiny_config(algo=algo, out=str(path), **changes)
-    runner.open_run_dir(RunDir(str(path)), config)
-    algo = make_train(config).algo
-    keys = jax.random.split(jax.random.key(7), config.num_seeds)
-    policy = jax.vmap(lambda k: algo.policy_params(algo.init(k)))(keys)
-    ckpt = RunDir(str(path)).checkpointer()
-    ckpt.save(1, {"step": jnp.zeros(1)}, policy)
-    ckpt.wait()
-    ckpt.close()
-    return str(path)
 
 
 @pytest.fixture(scope="module")
