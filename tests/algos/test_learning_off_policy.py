@@ -19,10 +19,10 @@ def test_the_update_learns_each_agents_credit_from_the_team_reward(credit_task, 
 
 @pytest.mark.xfail(
     strict=True,
-    reason="SQDDPG's greedy error stays near the blind policy's or above it (0.49 after "
-    "1,500 updates, 1.10 after 5,000; 0.63 after 1,500 with each agent's input slots "
-    "rotated to put its own first, 0.55 with the rewards scaled by 0.1, 0.49 with the actor "
-    "ascending the team's sum of Shapley Q-values): not yet diagnosed",
+    reason="SQDDPG's critic does not learn an agent's own action value from the team reward: "
+    "with each agent's own reward and its own slots first it passes (0.13 after 4,000 "
+    "updates), with the team reward it fails (0.61), and its shared network's index slots "
+    "fail with either (docs/benchmarks.md, Baselines)",
 )
 def test_sqddpg_learns_each_agents_credit_from_the_team_reward(credit_task):
     credit.assert_learns("sqddpg", credit_task, 1000)
