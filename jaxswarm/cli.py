@@ -188,14 +188,17 @@ def tournament(cfg) -> list[dict]:
 @dataclasses.dataclass(frozen=True)
 class ExportConfig:
     """Write a run's output policy, config and final evaluation to one policy file (.npz),
-    usable wherever a run directory is (`jaxswarm tournament`, `jaxswarm.load_policy`)."""
+    which `jaxswarm tournament` and `jaxswarm.load_policy` take where they take a run."""
 
     run: tyro.conf.Positional[str]
     """run directory of `jaxswarm train`."""
     out: str = ""
-    """the policy file (default: the run directory's name, .npz, in the current directory)."""
+    """the policy file (default: the run directory's name, with -seedS for a seed of a run of
+    several, .npz, in the current directory)."""
     seed_index: int = 0
     """which seed of a run of several vmapped seeds."""
+    overwrite: bool = False
+    """replace the policy file if it exists."""
 
 
 def parse_export_args(args: list[str]) -> ExportConfig:
@@ -203,10 +206,12 @@ def parse_export_args(args: list[str]) -> ExportConfig:
 
 
 def export(cfg: ExportConfig) -> str:
-    from jaxswarm.runs.zoo import SUFFIX, export_policy
+    from jaxswarm.runs.rundir import RunDir
+    from jaxswarm.runs.zoo import default_name, export_policy
 
-    name = os.path.basename(os.path.normpath(cfg.run))
-    out = export_policy(cfg.run, cfg.out or name + SUFFIX, cfg.seed_index)
+    config = RunDir(cfg.run).read_config()
+    out = cfg.out or default_name(cfg.run, cfg.seed_index, config)
+    out = export_policy(cfg.run, out, cfg.seed_index, cfg.overwrite)
     print(f"wrote {out} ({os.path.getsize(out) / 1024:.0f} KiB)")
     return out
 

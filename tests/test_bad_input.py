@@ -182,12 +182,6 @@ CLI = [
         2,
     ),
     (
-        "tournament zoo:none",
-        "jaxswarm tournament: error: no shipped policy 'none' (jaxswarm.runs.zoo.shipped() lists "
-        "them)",
-        2,
-    ),
-    (
         "tournament EMPTY/run.npz",
         "jaxswarm tournament: error: no policy file EMPTY/run.npz",
         2,

@@ -71,6 +71,10 @@ class TournamentConfig:
                     raise ValueError(str(err)) from None
             elif not RunDir(run).is_run():
                 raise ValueError(f"{run} is not a training run (no config.json)")
+        names = entrant_names(self.runs) + list(self.references)
+        for name in names:
+            if names.count(name) > 1:
+                raise ValueError(f"two entrants are named {name!r}: rename one of them")
 
 
 def entrant_names(runs: tuple[str, ...]) -> list[str]:

@@ -1,6 +1,6 @@
 """Trained policies as single files: a run's output policy, its config and its final evaluation
-in one NumPy `.npz` of a few tens of KiB, usable wherever a run directory is (`load_policy`,
-`jaxswarm tournament`).
+in one NumPy `.npz` of a few tens of KiB, which `load_policy` and `jaxswarm tournament` take
+where they take a run directory.
 
     jaxswarm export runs/mfac-seed2 --out mfac-seed2.npz
     policy, params = jaxswarm.load_policy("mfac-seed2.npz")
@@ -8,9 +8,9 @@ in one NumPy `.npz` of a few tens of KiB, usable wherever a run directory is (`l
 
 The package ships the output policies of the runs in docs/benchmarks.md under
 `jaxswarm/zoo/` (`shipped()` lists their names). A file holds one seed's policy: the run's
-config.json as written, the index of the seed in the run, the run's final.json, and the
-policy's arrays with their tree paths, which loading checks against the network that the
-config builds.
+config.json as written, the index of the seed in the run, the run's final.json (every seed's
+figures, as the run wrote it), and the policy's arrays with their tree paths, shapes and
+dtypes, which loading checks against the network that the config builds.
 """
 
 from __future__ import annotations
@@ -45,15 +45,15 @@ def shipped() -> list[str]:
 
 
 def path_of(source: str) -> str:
-    """The file of "zoo:NAME" or of a path; FileNotFoundError naming what is missing."""
+    """The file of "zoo:NAME" (a shipped policy) or of a path; FileNotFoundError naming what
+    is missing."""
     if source.startswith(PREFIX):
         name = source[len(PREFIX) :]
-        path = os.path.join(ZOO, name + SUFFIX)
-        if not os.path.isfile(path):
+        if name not in shipped():
             raise FileNotFoundError(
-                f"no shipped policy {name!r} (jaxswarm.runs.zoo.shipped() lists them)"
+                f"no shipped policy {name!r}; the package ships {', '.join(shipped())}"
             )
-        return path
+        return os.path.join(ZOO, name + SUFFIX)
     if not os.path.isfile(source):
         raise FileNotFoundError(f"no policy file {source}")
     return source
@@ -67,17 +67,31 @@ def label(source: str) -> str:
     return source[: -len(SUFFIX)] if source.endswith(SUFFIX) else source
 
 
-def _paths(tree: Any) -> list[str]:
-    return [jax.tree_util.keystr(p) for p, _ in jax.tree_util.tree_flatten_with_path(tree)[0]]
+def default_name(run_dir: str, seed_index: int, config: TrainConfig) -> str:
+    """The run directory's name, .npz (with -seedS for a seed of a run of several)."""
+    name = os.path.basename(os.path.normpath(run_dir))
+    if config.num_seeds > 1:
+        name += f"-seed{config.seed + seed_index}"
+    return name + SUFFIX
 
 
-def export_policy(run_dir: str, out: str, seed_index: int = 0) -> str:
+def _layout(tree: Any) -> list[str]:
+    """ "path: dtype[shape]" of every leaf, the path without flax's trailing .value."""
+    flat = jax.tree_util.tree_flatten_with_path(tree)[0]
+    paths = [jax.tree_util.keystr(p).removesuffix(".value") for p, _ in flat]
+    return [f"{p}: {x.dtype}{list(x.shape)}" for p, (_, x) in zip(paths, flat)]
+
+
+def export_policy(run_dir: str, out: str, seed_index: int = 0, overwrite: bool = False) -> str:
     """Writes the output policy of seed `seed_index` of the run directory `run_dir` to the file
-    `out` (.npz) and returns `out`. The file appears whole or not at all."""
+    `out` (.npz) and returns `out`; FileExistsError where `out` exists, unless `overwrite`.
+    The file appears whole or not at all."""
     from jaxswarm.runs.load import load_policy
 
     if not out.endswith(SUFFIX):
         raise ValueError(f"a policy file ends in {SUFFIX}, got {out}")
+    if os.path.exists(out) and not overwrite:
+        raise FileExistsError(f"{out} exists: pass --overwrite to replace it, or another --out")
     run = RunDir(run_dir)
     meta = {
         "format": FORMAT,
@@ -86,35 +100,49 @@ def export_policy(run_dir: str, out: str, seed_index: int = 0) -> str:
         "final": run.read_final(),
     }
     _, params = load_policy(run_dir, seed_index)
-    leaves = jax.tree.leaves(params)
-    arrays = {f"leaf{i}": np.asarray(x) for i, x in enumerate(leaves)}
-    arrays["paths"] = np.array(_paths(params))
+    arrays = {f"leaf{i}": np.asarray(x) for i, x in enumerate(jax.tree.leaves(params))}
+    arrays["layout"] = np.array(_layout(params))
     arrays["meta"] = np.array(json.dumps(meta))
     buffer = io.BytesIO()
     np.savez_compressed(buffer, **arrays)
     os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
-    partial = out + ".partial"
-    with open(partial, "wb") as f:
-        f.write(buffer.getvalue())
-    os.replace(partial, out)
+    partial = f"{out}.{os.getpid()}.partial"
+    try:
+        with open(partial, "wb") as f:
+            f.write(buffer.getvalue())
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(partial, out)
+    finally:
+        if os.path.exists(partial):
+            os.remove(partial)
     return out
 
 
-def read_meta(source: str) -> dict[str, Any]:
-    """The file's {"format", "config" (config.json as the run wrote it), "seed_index", "final"
-    (the run's final.json, or None)}; ValueError naming the file when it is no policy file.
-    The file holds plain arrays and JSON text: np.load refuses pickled objects."""
-    path = path_of(source)
+def _read(path: str) -> tuple[dict[str, Any], list[str], list[np.ndarray]]:
+    """(meta, layout, leaves) of a policy file; ValueError naming it when it is none (np.load
+    refuses pickled objects: the file holds plain arrays and JSON text)."""
     try:
         with np.load(path) as data:
             meta = json.loads(str(data["meta"]))
-    except (OSError, ValueError, KeyError, EOFError):
+            layout = [str(x) for x in data["layout"]]
+            leaves = [data[f"leaf{i}"] for i in range(len(layout))]
+        if not isinstance(meta, dict):
+            raise ValueError("meta is not an object")
+    except Exception:  # a truncated zip, another kind of file, missing entries
         raise ValueError(
             f"{path} is not a jaxswarm policy file (jaxswarm export writes them)"
         ) from None
     if meta.get("format") != FORMAT:
         raise ValueError(f"{path}: policy file format {meta.get('format')}, expected {FORMAT}")
-    return meta
+    return meta, layout, leaves
+
+
+def read_meta(source: str) -> dict[str, Any]:
+    """The file's {"format", "config" (config.json as the run wrote it), "seed_index", "final"
+    (the run's final.json, every seed's figures, or None)}; ValueError naming the file when it
+    is no policy file."""
+    return _read(path_of(source))[0]
 
 
 def read_config(source: str) -> TrainConfig:
@@ -124,19 +152,25 @@ def read_config(source: str) -> TrainConfig:
 
 def load_policy_file(source: str):
     """(policy_fn, params) of a policy file, as `jaxswarm.load_policy` gives them for a run
-    directory; ValueError when its arrays do not fit the network its config builds."""
+    directory; ValueError when its arrays do not fit the network its config builds (their
+    paths, dtypes and shapes)."""
     from jaxswarm.training.train import make_train
 
     path = path_of(source)
-    config = read_config(path)
+    meta, layout, leaves = _read(path)
+    config = config_from_dict(meta["config"])
     algo = make_train(config).algo
     like = jax.eval_shape(lambda: algo.policy_params(algo.init(jax.random.key(0))))
-    with np.load(path) as data:
-        paths = [str(p) for p in data["paths"]]
-        leaves = [data[f"leaf{i}"] for i in range(len(paths))]
-    expected = jax.tree.leaves(like)
-    if paths != _paths(like) or [x.shape for x in leaves] != [x.shape for x in expected]:
+    expected = _layout(like)
+    if (
+        layout != expected
+        or len(leaves) != len(expected)
+        or _layout(leaves_like(like, leaves)) != expected
+    ):
         raise ValueError(f"{path}: its arrays do not fit the {config.algo} policy of its config")
-    treedef = jax.tree.structure(like)
-    params = jax.tree.unflatten(treedef, [jax.numpy.asarray(x) for x in leaves])
-    return algo.policy, params
+    return algo.policy, leaves_like(like, [jax.numpy.asarray(x) for x in leaves])
+
+
+def leaves_like(like: Any, leaves: list) -> Any:
+    """`leaves` in the tree structure of `like`."""
+    return jax.tree.unflatten(jax.tree.structure(like), leaves)

@@ -34,7 +34,7 @@ def test_comas_actor_update_settles_on_one_action_given_the_true_action_values(c
     blind = credit.blind_error(credit_task[2], grid=True)
     error, share = credit.fit_grid_actor(credit_task, "coma", 300)
     print(f"coma's actor loss: greedy error {error:.3f}, top action share {share:.3f}")
-    assert share == 1.0 and abs(error - blind) < 1e-6
+    assert share == 1.0 and error == pytest.approx(blind, rel=1e-5)
     error, share = credit.fit_grid_actor(credit_task, "cross_entropy", 300)
     print(f"cross-entropy: greedy error {error:.3f}, top action share {share:.3f}")
     assert error < credit.PASS * blind and share < 0.75

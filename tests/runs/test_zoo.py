@@ -14,6 +14,7 @@ from jaxswarm.cli import main
 from jaxswarm.env import PursuitEvasion
 from jaxswarm.evaluation.evaluate import wilson_interval
 from jaxswarm.runs import zoo
+from jaxswarm.runs.rundir import RunDir
 from tests.helpers import make_run
 
 
@@ -34,6 +35,21 @@ def test_a_policy_file_holds_the_runs_output_policy_and_config(run, tmp_path):
     assert meta["final"] is None and meta["seed_index"] == 0  # the run has not ended
     obs = np.ones((2, PursuitEvasion(2, 2, 2, 1).obs_dim), np.float32)
     assert policy(from_file, obs, jax.random.key(0)).shape == (2, 2)
+
+
+def test_a_seed_of_a_run_of_several_exports_under_its_seeds_name(tmp_path):
+    run = make_run(tmp_path / "two", "mfac", num_seeds=2)
+    out = tmp_path / zoo.default_name(run, 1, RunDir(run).read_config())
+    assert out.name == "two-seed1.npz"
+    assert main(["export", run, "--seed-index", "1", "--out", str(out)]) == 0
+    (_, seed1), (_, from_file) = jaxswarm.load_policy(run, 1), jaxswarm.load_policy(str(out))
+    for a, b in zip(jax.tree.leaves(seed1), jax.tree.leaves(from_file), strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert zoo.read_meta(str(out))["seed_index"] == 1
+    with pytest.raises(FileExistsError, match="exists: pass --overwrite"):
+        zoo.export_policy(run, str(out), 0)
+    zoo.export_policy(run, str(out), 0, overwrite=True)
+    assert zoo.read_meta(str(out))["seed_index"] == 0
 
 
 def test_a_policy_file_enters_a_tournament_beside_its_run(run, tmp_path):
@@ -60,8 +76,34 @@ def test_a_policy_file_that_does_not_fit_its_config_is_refused(run, tmp_path):
         jaxswarm.load_policy(path, 1)
     with pytest.raises(ValueError, match="a policy file ends in .npz"):
         zoo.export_policy(run, str(tmp_path / "tiny.bin"))
-    with pytest.raises(FileNotFoundError, match="no shipped policy 'none'"):
+    with pytest.raises(FileNotFoundError, match="no shipped policy 'none'; the package ships"):
         jaxswarm.load_policy("zoo:none")
+    with pytest.raises(FileNotFoundError, match="no shipped policy"):
+        jaxswarm.load_policy("zoo:../zoo/" + (zoo.shipped() or ["x"])[0])  # names, not paths
+    with open(path, "rb") as f:
+        data = f.read()
+    for broken in (data[: len(data) // 2], b"not a zip", np.zeros(3).tobytes()):
+        with open(path, "wb") as f:
+            f.write(broken)
+        with pytest.raises(ValueError, match="is not a jaxswarm policy file"):
+            jaxswarm.load_policy(path)
+
+
+def test_entrants_that_would_share_a_name_are_refused(run, tmp_path):
+    path = zoo.export_policy(run, run + ".npz")  # named as the run itself
+    with pytest.raises(ValueError, match="two entrants are named"):
+        TournamentConfig(runs=(run, path), out=str(tmp_path))
+    with pytest.raises(ValueError, match="two entrants are named 'random'"):
+        TournamentConfig(runs=(zoo.export_policy(run, str(tmp_path / "random.npz")),))
+
+
+@pytest.mark.skipif(not zoo.shipped(), reason="no policy is shipped")
+def test_every_shipped_policy_loads():
+    for name in zoo.shipped():
+        policy, params = jaxswarm.load_policy(f"zoo:{name}")
+        meta = zoo.read_meta(f"zoo:{name}")
+        assert meta["final"]["env_steps"] >= 4_000_000, name  # a full run's output
+        assert jax.tree.leaves(params), name
 
 
 @pytest.mark.slow
@@ -76,6 +118,7 @@ def test_every_shipped_policy_plays_random_as_its_final_evaluation_says(tmp_path
     )  # fmt: skip
     rows = {(r["first"], r["second"]): r for r in tournament(cfg)}
     for name in names:
-        recorded = zoo.read_meta(f"zoo:{name}")["final"]["eval"]["random"]["win_rate"][0]
+        meta = zoo.read_meta(f"zoo:{name}")
+        recorded = meta["final"]["eval"]["random"]["win_rate"][meta["seed_index"]]
         low, high = wilson_interval(rows[(name, "random")]["wins"], 20, z=3.29)
         assert low <= recorded <= high, (name, recorded, rows[(name, "random")]["wins"])
