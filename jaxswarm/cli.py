@@ -65,14 +65,14 @@ def render(cfg: RenderConfig) -> dict:
     import jax
     import numpy as np
 
-    from jaxswarm.env import PursuitEvasion
+    from jaxswarm.env import PursuitEvasion, validate_params
     from jaxswarm.env.render import save_animation, save_snapshots
     from jaxswarm.evaluation.policies import get_policy
     from jaxswarm.evaluation.rollout import play_episode
     from jaxswarm.runs.rundir import write_json
 
     env = PursuitEvasion(cfg.n_red, cfg.n_blue, cfg.n_obs, cfg.n_obs_allies)
-    params = env.default_params.replace(max_steps=cfg.steps)
+    params = validate_params(env.default_params.replace(max_steps=cfg.steps))
     red, blue = (get_policy(cfg.red), None), (get_policy(cfg.blue), None)
     os.makedirs(cfg.out, exist_ok=True)
     t0 = time.perf_counter()
@@ -129,13 +129,18 @@ def parse_train_args(args: list[str]):
     from jaxswarm.training import presets
 
     parser = argparse.ArgumentParser(add_help=False, allow_abbrev=False, exit_on_error=False)
-    parser.add_argument("--preset", default="default")
+    parser.add_argument("--preset", default=None)
     try:
         known, rest = parser.parse_known_args(args)
     except argparse.ArgumentError:
         raise ValueError(f"--preset needs a name: one of {sorted(presets.PRESETS)}") from None
-    name = known.preset
+    name = known.preset or "default"
     base = presets.preset(name)
+    resumed = _resumed_config(rest)
+    if resumed is not None:  # --resume continues the run's own config; flags must agree
+        if known.preset:
+            raise ValueError("--resume continues the run's own config: --preset does not apply")
+        base, name = resumed, "of the run"
     description = (
         f"Train by self-play (preset {name}; --preset default or paper, see "
         "jaxswarm.training.presets). "
@@ -146,6 +151,26 @@ def parse_train_args(args: list[str]):
     return tyro.cli(
         type(base), default=base, args=rest, prog="jaxswarm train", description=description
     )
+
+
+def _resumed_config(args: list[str]):
+    """The saved config of the run that `--resume --out DIR` continues (with `out` and
+    `resume` as given), or None without --resume or where DIR holds no run (the run then
+    refuses, naming what is missing)."""
+    from jaxswarm.runs.rundir import RunDir
+    from jaxswarm.training.config import TrainConfig
+
+    parser = argparse.ArgumentParser(add_help=False, allow_abbrev=False, exit_on_error=False)
+    parser.add_argument("--resume", action="store_true")
+    parser.add_argument("--out", default=TrainConfig.out)
+    try:
+        known, _ = parser.parse_known_args(args)
+    except argparse.ArgumentError:
+        return None
+    run = RunDir(known.out)
+    if not known.resume or not run.is_run():
+        return None
+    return dataclasses.replace(run.read_config(), out=known.out, resume=True)
 
 
 def parse_train_command(args: list[str]):
@@ -292,11 +317,25 @@ def main(argv: list[str] | None = None) -> int:
             os.environ["COLUMNS"] = columns
     try:
         run(config)
-    except (ValueError, FileNotFoundError, FileExistsError, FloatingPointError) as err:
+    except (ValueError, FileNotFoundError, FileExistsError) as err:  # bad input
         print(f"jaxswarm {name}: error: {err}", file=sys.stderr)
-        # a run that diverged (runner.DivergedError) is not bad input
-        return 1 if isinstance(err, FloatingPointError) else 2
+        return 2
+    except (FloatingPointError, OSError) as err:  # a run that diverged; the system's faults
+        print(f"jaxswarm {name}: error: {_os_message(err)}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt as err:  # Ctrl-C; a run says how to resume
+        print(f"jaxswarm {name}: {err or 'interrupted'}", file=sys.stderr)
+        return 130
     return 0
+
+
+def _os_message(err: Exception) -> str:
+    """One line for an OSError ("runs/x/metrics.jsonl: No space left on device"), or the
+    error's own text."""
+    if isinstance(err, OSError) and err.strerror and not isinstance(err, BlockingIOError):
+        where = f"{err.filename}: " if err.filename else ""
+        return f"{where}{err.strerror}"
+    return str(err)
 
 
 if __name__ == "__main__":

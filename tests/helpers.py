@@ -106,7 +106,7 @@ def make_run(path, algo, **changes):
     algo = make_train(config).algo
     keys = jax.random.split(jax.random.key(7), config.num_seeds)
     policy = jax.vmap(lambda k: algo.policy_params(algo.init(k)))(keys)
-    ckpt = RunDir(str(path)).checkpointer()
+    ckpt = RunDir(str(path)).checkpointer(config=config)
     ckpt.save(1, {"step": jnp.zeros(1)}, policy)
     ckpt.wait()
     ckpt.close()

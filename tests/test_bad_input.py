@@ -2,7 +2,9 @@
 status; and the same text from Python. Nothing here compiles: bad input is refused first."""
 
 import json
+import os
 import pathlib
+import shutil
 
 import jax.numpy as jnp
 import pytest
@@ -10,10 +12,16 @@ import pytest
 import jaxswarm
 from jaxswarm.cli import main
 from jaxswarm.env import EnvParams, PursuitEvasion, validate_params
-from jaxswarm.runs import runner
+from jaxswarm.runs import rundir, runner
 from jaxswarm.runs.rundir import RunDir
-from jaxswarm.training.config import CollectConfig, TrainConfig, config_from_dict, override
-from tests.helpers import tiny_config
+from jaxswarm.training.config import (
+    CollectConfig,
+    EnvConfig,
+    TrainConfig,
+    config_from_dict,
+    override,
+)
+from tests.helpers import make_run, tiny_config
 
 DOC = pathlib.Path(__file__).resolve().parents[1] / "docs" / "reliability.md"
 E = "jaxswarm train: error: "
@@ -160,6 +168,38 @@ CLI = [
         2,
     ),
     (
+        "train --overwrite --out NOTRUN",
+        E + "--overwrite: NOTRUN holds final.json, checkpoints/ but no jaxswarm run (run.json "
+        "and config.json): nothing deleted; choose another --out",
+        2,
+    ),
+    ("train --resume --out BROKEN", E + "BROKEN/config.json is empty", 2),
+    (
+        "train --resume --out WRONG",
+        E + "WRONG/config.json: env.team_size must be an integer, got '5'",
+        2,
+    ),
+    ("train --out RUN/config.json/run", E + "RUN/config.json/run: Not a directory", 1),
+    (
+        "train --seed -1",
+        E + "seed must be in [0, 2147453647 - num_seeds = 2147453646], got -1",
+        2,
+    ),
+    (
+        "train --seed 4294967296",
+        E + "seed must be in [-2147483648, 2147483647] (int32), got 4294967296",
+        2,
+    ),
+    (
+        "train --total-env-steps 2147483000",
+        E + "total_env_steps must be <= 2147483647 - chunk_env_steps once rounded up to whole "
+        "chunks (the env-step counter is an int32), got 2147483000",
+        2,
+    ),
+    ("train --env.reward-scale nan", E + "env.reward_scale must be finite, got nan", 2),
+    ("train --mfac.actor-lr inf", E + "mfac.actor_lr must be finite, got inf", 2),
+    ("train --smfmarl.grad-clip -inf", E + "smfmarl.grad_clip must be finite, got -inf", 2),
+    (
         "render --red kamikaze",
         "jaxswarm render: error: --red 'kamikaze' is not a policy; choose from ['evade', "
         "'pursuit', 'random']",
@@ -186,6 +226,13 @@ CLI = [
         "jaxswarm tournament: error: no policy file EMPTY/run.npz",
         2,
     ),
+    ("tournament RUN", "jaxswarm tournament: error: no checkpoint in RUN/checkpoints", 2),
+    (
+        "tournament RUN --out RUN/config.json",
+        "jaxswarm tournament: error: --out RUN/config.json is a file: the tournament writes a "
+        "directory",
+        2,
+    ),
     (
         "export EMPTY",
         "jaxswarm export: error: EMPTY is not a training run (no config.json)",
@@ -207,17 +254,25 @@ CLI = [
 
 @pytest.fixture
 def dirs(tmp_path):
-    """RUN holds a run's config.json (of the default config), EMPTY nothing."""
-    run, empty = tmp_path / "run", tmp_path / "empty"
-    run.mkdir()
-    empty.mkdir()
-    runner.open_run_dir(RunDir(str(run)), TrainConfig(out=str(run)))
-    return {"RUN": str(run), "EMPTY": str(empty)}
+    """RUN holds a run's run.json and config.json (of the default config), EMPTY nothing,
+    NOTRUN a checkpoints/ folder and a final.json of no jaxswarm run, BROKEN an empty
+    config.json, WRONG a config.json with a value of the wrong type."""
+    names = ("RUN", "EMPTY", "NOTRUN", "BROKEN", "WRONG")
+    found = {name: tmp_path / name.lower() for name in names}
+    for path in found.values():
+        path.mkdir()
+    runner.open_run_dir(RunDir(str(found["RUN"])), TrainConfig(out=str(found["RUN"])))
+    (found["NOTRUN"] / "checkpoints").mkdir()
+    (found["NOTRUN"] / "checkpoints" / "model.pt").write_text("theirs")
+    (found["NOTRUN"] / "final.json").write_text("{}")
+    (found["BROKEN"] / "config.json").write_text("")
+    (found["WRONG"] / "config.json").write_text('{"env": {"team_size": "5"}}')
+    return {name: str(path) for name, path in found.items()}
 
 
 def with_dirs(text, dirs):
-    for name, path in dirs.items():
-        text = text.replace(name, path)
+    for name in sorted(dirs, key=len, reverse=True):  # NOTRUN before RUN
+        text = text.replace(name, dirs[name])
     return text
 
 
@@ -227,6 +282,9 @@ def test_the_cli_answers_bad_input_with_one_line(command, line, code, dirs, caps
     captured = capsys.readouterr()
     assert captured.err.splitlines() == [with_dirs(line, dirs)]
     assert not (pathlib.Path(dirs["EMPTY"]) / "config.json").exists()
+    notrun = pathlib.Path(dirs["NOTRUN"])  # --overwrite kept what is not a run's
+    assert (notrun / "checkpoints" / "model.pt").read_text() == "theirs"
+    assert (notrun / "final.json").exists() and not (notrun / "config.json").exists()
 
 
 def test_a_run_directory_is_replaced_only_with_overwrite(dirs):
@@ -234,24 +292,64 @@ def test_a_run_directory_is_replaced_only_with_overwrite(dirs):
     (run / "metrics.jsonl").write_text('{"chunk": 1}\n')
     (run / "notes.txt").write_text("mine")
     runner.open_run_dir(RunDir(str(run)), TrainConfig(out=str(run), algo="mfac"), overwrite=True)
-    assert sorted(p.name for p in run.iterdir()) == ["config.json", "notes.txt"]
+    assert sorted(p.name for p in run.iterdir()) == ["config.json", "notes.txt", "run.json"]
     assert json.loads((run / "config.json").read_text())["algo"] == "mfac"
 
 
 def foreign_checkpoint(run: pathlib.Path) -> None:
     """A run directory of the tiny config whose checkpoint holds another config's policy."""
-    runner.open_run_dir(RunDir(str(run)), tiny_config(out=str(run)))
-    ckpt = RunDir(str(run)).checkpointer()
+    config = tiny_config(out=str(run))
+    runner.open_run_dir(RunDir(str(run)), config)
+    ckpt = RunDir(str(run)).checkpointer(config=config)
     ckpt.save(1, {"w": jnp.zeros(3)}, {"actor": {"kernel": jnp.zeros((5, 2))}})
     ckpt.wait()
     ckpt.close()
 
 
+def policy_data(run: pathlib.Path) -> list[pathlib.Path]:
+    """The files of checkpoint 1's policy arrays."""
+    found = (run / "checkpoints" / "1" / "policy").rglob("*")
+    return [path for path in found if path.is_file() and path.parent.name == "d"]
+
+
 def truncated_checkpoint(run: pathlib.Path) -> None:
     foreign_checkpoint(run)
-    for path in (run / "checkpoints" / "1" / "policy").rglob("*"):
-        if path.is_file() and path.parent.name == "d":  # the array data
-            path.write_bytes(path.read_bytes()[:10])
+    for path in policy_data(run):
+        path.write_bytes(path.read_bytes()[:10])
+
+
+def flipped_byte(run: pathlib.Path) -> str:
+    """An exported run whose checkpoint has one byte of its policy data changed."""
+    run = pathlib.Path(make_run(run, "mfac"))
+    path = max(policy_data(run), key=lambda p: p.stat().st_size)
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    path.write_bytes(bytes(data))
+    return str(run)
+
+
+def copied_checkpoints(run: pathlib.Path) -> str:
+    """A run of seed 0 whose checkpoints/ was copied from a run of seed 1, same config."""
+    other = pathlib.Path(make_run(run.parent / "seed1", "mfac", seed=1))
+    run = pathlib.Path(make_run(run, "mfac"))
+    shutil.rmtree(run / "checkpoints")
+    shutil.copytree(other / "checkpoints", run / "checkpoints")
+    return str(run)
+
+
+def no_checkpoint(run: pathlib.Path) -> str:
+    runner.open_run_dir(RunDir(str(run)), tiny_config(out=str(run)))
+    return str(run)
+
+
+def config_file(run: pathlib.Path, text: str) -> RunDir:
+    (run / "config.json").write_text(text)
+    return RunDir(str(run))
+
+
+def metrics_file(run: pathlib.Path, text: str) -> RunDir:
+    (run / "metrics.jsonl").write_text(text)
+    return RunDir(str(run))
 
 
 # (the call, as the docs show it, a function making it in a directory RUN, the exception, the
@@ -316,9 +414,135 @@ PYTHON = [
         'jaxswarm.load_policy("RUN")  # its checkpoint\'s files are truncated',
         lambda run: (truncated_checkpoint(run), jaxswarm.load_policy(str(run))),
         ValueError,
-        "checkpoint 1 in RUN/checkpoints is unreadable: ",
+        "checkpoint 1 in RUN/checkpoints is damaged: policy/",
+    ),
+    (
+        'jaxswarm.load_policy("RUN")  # a byte of its checkpoint\'s data changed',
+        lambda run: jaxswarm.load_policy(flipped_byte(run)),
+        ValueError,
+        "checkpoint 1 in RUN/checkpoints is damaged: policy/",
+    ),
+    (
+        'jaxswarm.load_policy("RUN")  # its checkpoints/ copied from a run of seed 1',
+        lambda run: jaxswarm.load_policy(copied_checkpoints(run)),
+        ValueError,
+        "checkpoint 1 in RUN/checkpoints belongs to another run: seed 1 there, 0 here; "
+        "config_sha256 ",
+    ),
+    (
+        'jaxswarm.load_policy("RUN")  # a run without a checkpoint yet',
+        lambda run: jaxswarm.load_policy(no_checkpoint(run)),
+        FileNotFoundError,
+        "no checkpoint in RUN/checkpoints",
+    ),
+    (
+        'RunDir("RUN").read_config()  # config.json is empty',
+        lambda run: config_file(run, "").read_config(),
+        ValueError,
+        "RUN/config.json is empty",
+    ),
+    (
+        'RunDir("RUN").read_config()  # config.json is cut short',
+        lambda run: config_file(run, '{"algo": "mf').read_config(),
+        ValueError,
+        "RUN/config.json is not valid JSON (Unterminated string starting at at line 1)",
+    ),
+    (
+        'RunDir("RUN").read_config()  # config.json holds a list',
+        lambda run: config_file(run, "[1, 2]").read_config(),
+        ValueError,
+        "RUN/config.json holds no config (a JSON object)",
+    ),
+    (
+        'RunDir("RUN").read_config()  # config.json: {"select": {"candidates": true}}',
+        lambda run: config_file(run, '{"select": {"candidates": true}}').read_config(),
+        ValueError,
+        "RUN/config.json: select.candidates must be an integer, got True",
+    ),
+    (
+        'RunDir("RUN").read_metrics()  # a broken line before the last',
+        lambda run: metrics_file(run, '{"chunk": 1\n{"chunk": 2}\n').read_metrics(),
+        ValueError,
+        "RUN/metrics.jsonl: line 1 is not valid JSON",
+    ),
+    (
+        'config_from_dict({"smfmarl": {"actor_hidden": [64, "64"]}})',
+        lambda run: config_from_dict({"smfmarl": {"actor_hidden": [64, "64"]}}),
+        ValueError,
+        "smfmarl.actor_hidden entry 1 must be an integer, got (64, '64')",
+    ),
+    (
+        'EnvConfig(advantage_weight=float("nan"))',
+        lambda run: EnvConfig(advantage_weight=float("nan")),
+        ValueError,
+        "env.advantage_weight must be finite, got nan",
+    ),
+    (
+        "TrainConfig(seed=-1)",
+        lambda run: TrainConfig(seed=-1),
+        ValueError,
+        "seed must be in [0, 2147453647 - num_seeds = 2147453646], got -1",
+    ),
+    (
+        'validate_params(EnvParams(dt=float("inf")))',
+        lambda run: validate_params(EnvParams(dt=float("inf"))),
+        ValueError,
+        "EnvParams.dt must be finite, got inf",
+    ),
+    (
+        'validate_params(EnvParams(gravity=float("nan")))',
+        lambda run: validate_params(EnvParams(gravity=float("nan"))),
+        ValueError,
+        "EnvParams.gravity must be finite, got nan",
+    ),
+    (
+        'validate_params(EnvParams(spawn_spacing=float("inf")))',
+        lambda run: validate_params(EnvParams(spawn_spacing=float("inf"))),
+        ValueError,
+        "EnvParams.spawn_spacing must be finite, got inf",
+    ),
+    (
+        'PettingZooParallelEnv(params=EnvParams(dt=float("nan")))',
+        lambda run: pettingzoo_env(params=EnvParams(dt=float("nan"))),
+        ValueError,
+        "EnvParams.dt must be finite, got nan",
+    ),
+    (
+        'round_robin(env, params, {"random": (random_policy, None)}, key, 2)',
+        lambda run: one_entrant_round_robin(),
+        ValueError,
+        "match: no pairing to play: give at least two policies",
+    ),
+    (
+        "jaxswarm.run(config, overwrite=True)  # out holds a checkpoints/ of no run",
+        lambda run: jaxswarm.run(not_a_run(run), progress=False, overwrite=True),
+        FileExistsError,
+        "--overwrite: RUN holds checkpoints/ but no jaxswarm run (run.json and config.json): "
+        "nothing deleted; choose another --out",
     ),
 ]
+
+
+def one_entrant_round_robin():
+    import jax
+
+    from jaxswarm.evaluation.evaluate import round_robin
+    from jaxswarm.evaluation.policies import random_policy
+
+    env = PursuitEvasion(2, 2, 2, 1)
+    entrants = {"random": (random_policy, None)}
+    return round_robin(env, env.default_params, entrants, jax.random.key(0), 2)
+
+
+def pettingzoo_env(**kwargs):
+    from jaxswarm.interop.pettingzoo_env import PettingZooParallelEnv
+
+    return PettingZooParallelEnv(**kwargs)
+
+
+def not_a_run(run: pathlib.Path):
+    (run / "checkpoints").mkdir()
+    return tiny_config(out=str(run))
 
 
 @pytest.mark.parametrize("call, make, error, message", PYTHON, ids=[p[0] for p in PYTHON])
@@ -349,7 +573,7 @@ def test_docs_reliability_lists_every_case():
     cli, python = rows()
     missing = [row for row in cli + python if row not in doc]
     assert not missing, "\n".join(missing)
-    assert len(cli) + len(python) >= 25
+    assert len(cli) + len(python) >= 60
 
 
 BAD = {"pickle", "cloudpickle", "dill", "shelve", "marshal", "eval", "exec", "allow_pickle"}
@@ -375,3 +599,105 @@ def test_no_module_reads_with_pickle_or_eval():
                 names = ["allow_pickle"]
             found += [f"{path.name}:{node.lineno}: {n}" for n in names if n.split(".")[0] in BAD]
     assert not found, found
+
+
+# faults of the run directory itself: (the case as docs/reliability.md lists it, the line on
+# stderr, the exit status); RUN is the run directory, PID and HOST the other process's
+DIRECTORY_FAULTS = [
+    (
+        "`jaxswarm train --resume --out RUN` while another process runs RUN",
+        "jaxswarm train: error: RUN is in use by another jaxswarm process (pid PID on HOST): "
+        "wait for it to end, or choose another --out",
+        1,
+    ),
+    (
+        "`jaxswarm train --overwrite --out RUN` while another process runs RUN",
+        "jaxswarm train: error: RUN is in use by another jaxswarm process (pid PID on HOST): "
+        "wait for it to end, or choose another --out",
+        1,
+    ),
+    (
+        "a run of RUN after the process that held it was killed",
+        "jaxswarm: RUN/run.lock was left by pid PID on HOST, which no longer runs; taken over",
+        0,
+    ),
+    (
+        "`jaxswarm train --out RUN` where RUN cannot be written (its lock file is refused)",
+        "jaxswarm train: error: RUN/run.lock: Permission denied",
+        1,
+    ),
+]
+DIRECTORY_FAULT = {case: (line, code) for case, line, code in DIRECTORY_FAULTS}
+HOLD = """
+import sys, time
+from jaxswarm.runs.rundir import RunDir
+with RunDir(sys.argv[1]).lock():
+    print("held", flush=True)
+    time.sleep(120)
+"""
+
+
+def test_one_process_at_a_time_writes_a_run_directory(dirs, capsys):
+    import socket
+    import subprocess
+    import sys
+
+    run = dirs["RUN"]
+    holder = subprocess.Popen(
+        [sys.executable, "-c", HOLD, run],
+        stdout=subprocess.PIPE,
+        text=True,
+        cwd=pathlib.Path(__file__).resolve().parents[1],
+    )
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        named = lambda line: (
+            line.replace("RUN", run)
+            .replace("PID", str(holder.pid))
+            .replace("HOST", socket.gethostname())
+        )
+        for args, case in (
+            (["--resume"], "`jaxswarm train --resume --out RUN` while another process runs RUN"),
+            (
+                ["--overwrite"],
+                "`jaxswarm train --overwrite --out RUN` while another process runs RUN",
+            ),
+        ):
+            code = main(["train", *args, "--out", run])
+            line, status = DIRECTORY_FAULT[case]
+            assert (capsys.readouterr().err.splitlines(), code) == ([named(line)], status)
+        assert (pathlib.Path(run) / "config.json").exists()  # --overwrite deleted nothing
+    finally:
+        holder.kill()  # as kill -9: its lock file stays, naming it
+        holder.wait()
+    with RunDir(run).lock():
+        pass
+    line, _ = DIRECTORY_FAULT["a run of RUN after the process that held it was killed"]
+    assert capsys.readouterr().err.splitlines() == [named(line)]
+    assert not (pathlib.Path(run) / "run.lock").exists()  # a lock released is removed
+
+
+def test_a_directory_that_cannot_be_written_is_one_line(dirs, capsys, monkeypatch):
+    """As a read-only directory answers a process that is not root (the tests may run as root,
+    which any directory lets write)."""
+    import errno
+
+    run = dirs["EMPTY"]
+
+    def refused(path, *args, **kwargs):
+        raise PermissionError(errno.EACCES, "Permission denied", path)
+
+    monkeypatch.setattr(rundir.os, "open", refused)
+    code = main(["train", "--out", run])
+    monkeypatch.undo()
+    case = "`jaxswarm train --out RUN` where RUN cannot be written (its lock file is refused)"
+    line, status = DIRECTORY_FAULT[case]
+    assert (capsys.readouterr().err.splitlines(), code) == ([line.replace("RUN", run)], status)
+    assert os.listdir(run) == []
+
+
+def test_docs_reliability_lists_every_directory_fault():
+    doc = DOC.read_text()
+    missing = [f"| {c} | `{line}` | {code} |" for c, line, code in DIRECTORY_FAULTS]
+    missing = [row for row in missing if row not in doc]
+    assert not missing, "\n".join(missing)

@@ -11,6 +11,9 @@ branches on which one it runs.
 from __future__ import annotations
 
 import dataclasses
+import functools
+import math
+import typing
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
@@ -27,7 +30,11 @@ def check_config(config: Any, section: str, checks: list[tuple[bool, str]]) -> N
     """Raises ValueError "<section>.<field> <rule>, got <value>" for the first failed
     (ok, "<field> <rule>") check of `config`: the `__post_init__` validation of every config
     dataclass. A check's field may be dotted ("replay.buffer_size" in `TrainConfig`); the
-    top-level `TrainConfig` passes section "" (its fields are flags of their own)."""
+    top-level `TrainConfig` passes section "" (its fields are flags of their own).
+
+    Every field is first checked against its type (`check_types`), so a value read from a
+    config.json of the wrong type, a NaN or an infinity is refused before the rules run."""
+    check_types(config, section)
     for ok, message in checks:
         if not ok:
             field = message.split()[0]
@@ -35,6 +42,55 @@ def check_config(config: Any, section: str, checks: list[tuple[bool, str]]) -> N
             for name in field.split("."):
                 value = getattr(value, name)
             raise ValueError(f"{section + '.' if section else ''}{message}, got {value!r}")
+
+
+INT32 = (-(2**31), 2**31 - 1)  # the range of the run's counters and of JAX's default ints
+
+
+@functools.cache
+def _field_types(cls: type) -> dict[str, Any]:
+    return typing.get_type_hints(cls)
+
+
+def _type_error(value: Any, kind: Any) -> str | None:
+    """What is wrong with `value` as a field of type `kind` (None when nothing is)."""
+    if kind is bool:
+        return None if isinstance(value, bool) else "must be true or false"
+    if kind is int:
+        if not isinstance(value, int) or isinstance(value, bool):
+            return "must be an integer"
+        low, high = INT32
+        return None if low <= value <= high else f"must be in [{low}, {high}] (int32)"
+    if kind is float:
+        if not isinstance(value, (int, float)) or isinstance(value, bool):
+            return "must be a number"
+        return None if math.isfinite(value) else "must be finite"
+    if kind is str:
+        return None if isinstance(value, str) else "must be a string"
+    if typing.get_origin(kind) is typing.Literal:
+        choices = typing.get_args(kind)
+        return None if value in choices else f"must be one of {list(choices)}"
+    if typing.get_origin(kind) is tuple:
+        if not isinstance(value, tuple):
+            return "must be a list"
+        (item, *_) = typing.get_args(kind)
+        errors = [(i, _type_error(x, item)) for i, x in enumerate(value)]
+        return next((f"entry {i} {e}" for i, e in errors if e), None)
+    return None  # a nested section checks itself
+
+
+def check_types(config: Any, section: str, cls: type | None = None) -> None:
+    """ValueError "<section>.<field> must be finite, got nan" (an integer, a number, a string,
+    true or false, one of [...], in the int32 range) for the first field of the dataclass
+    `config` (or of the fields of `cls` that the namespace `config` holds) whose value its
+    annotation does not admit."""
+    for name, kind in _field_types(cls or type(config)).items():
+        if not hasattr(config, name):
+            continue
+        value = getattr(config, name)
+        error = _type_error(value, kind)
+        if error:
+            raise ValueError(f"{section + '.' if section else ''}{name} {error}, got {value!r}")
 
 
 @dataclasses.dataclass(frozen=True)

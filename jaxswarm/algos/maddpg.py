@@ -67,8 +67,7 @@ class MADDPGConfig(common.ActorCriticConfig):
     reward: Literal["agent", "team"] = "agent"
 
     def __post_init__(self):
-        checks = [(self.reward in ("team", "agent"), "reward must be 'team' or 'agent'")]
-        check_config(self, "maddpg", checks + self.shared_checks())
+        check_config(self, "maddpg", self.shared_checks())
 
     def build(self, obs_dim: int, state_dim: int, team_size: int) -> Algorithm:
         return make_maddpg(self, obs_dim, state_dim, team_size)

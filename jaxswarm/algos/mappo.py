@@ -111,10 +111,6 @@ class MAPPOConfig(onpolicy.OnPolicyConfig):
             (self.clip_eps > 0, "clip_eps must be > 0"),
             (self.value_coef >= 0, "value_coef must be >= 0"),
             (self.huber_delta > 0, "huber_delta must be > 0"),
-            (
-                self.value_input in ("agent_state", "obs"),
-                "value_input must be agent_state or obs",
-            ),
         ]
         check_config(self, self.section, checks + self.shared_checks())
 

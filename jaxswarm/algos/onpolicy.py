@@ -59,7 +59,6 @@ class OnPolicyConfig(AlgorithmConfig):
             (min(self.actor_hidden, default=0) >= 1, "actor_hidden must be positive widths"),
             (min(self.critic_hidden, default=0) >= 1, "critic_hidden must be positive widths"),
             (self.entropy_coef >= 0, "entropy_coef must be >= 0"),
-            (self.reward in ("team", "agent"), "reward must be 'team' or 'agent'"),
             (self.rollout_len >= 0, "rollout_len must be >= 0 (0: one episode)"),
         ]
 

@@ -58,14 +58,8 @@ class SMFMARLConfig(common.ActorCriticConfig):
     def __post_init__(self):
         checks = [
             (self.num_coalitions >= 0, "num_coalitions must be >= 0"),
-            (self.critic_view in ("team", "agent"), "critic_view must be team or agent"),
             (self.head_width >= 1, "head_width must be >= 1"),
             (self.member_weight >= 0, "member_weight must be >= 0"),
-            (self.critic_members in ("joining", "all"), "critic_members must be joining or all"),
-            (
-                self.critic_loss in ("coalition_td", "sum_td"),
-                "critic_loss must be coalition_td or sum_td",
-            ),
             (self.embed_dim >= 1, "embed_dim must be >= 1"),
             *self.shared_checks(),
         ]

@@ -61,6 +61,8 @@ class TournamentConfig:
                     f"--references {name!r} is not a policy; choose from "
                     f"{sorted(REFERENCE_POLICIES)}"
                 )
+        if os.path.exists(self.out) and not os.path.isdir(self.out):
+            raise ValueError(f"--out {self.out} is a file: the tournament writes a directory")
         if len(self.runs) + len(self.references) < 2:
             raise ValueError("a tournament needs two entrants: add a run or a reference policy")
         for run in self.runs:
@@ -228,6 +230,7 @@ def tournament(cfg: TournamentConfig) -> list[dict]:
     from jaxswarm.evaluation.evaluate import round_robin
     from jaxswarm.runs.rundir import write_json, write_text
 
+    os.makedirs(cfg.out, exist_ok=True)  # before the play: a directory that cannot be made
     env, params, entrants = load_entrants(cfg)
     names = list(entrants)
     pairings = len(names) * (len(names) - 1) // 2
@@ -242,7 +245,6 @@ def tournament(cfg: TournamentConfig) -> list[dict]:
     trees = {name: tree for name, (_, tree) in entrants.items()}
     counts = jax.device_get(play(trees, jax.random.key(cfg.seed)))
     rows = results_table(counts, names, cfg.episodes)
-    os.makedirs(cfg.out, exist_ok=True)
     table = io.StringIO()
     writer = csv.DictWriter(table, fieldnames=list(rows[0]))
     writer.writeheader()

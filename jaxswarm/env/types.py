@@ -110,6 +110,9 @@ def validate_params(params: EnvParams) -> EnvParams:
     Call it at the edge (CLI, notebook); inside jit the values are traced and cannot be checked.
     """
     values = {name: getattr(params, name) for name in params.__dataclass_fields__}
+    for name, value in values.items():
+        if not bool(jnp.all(jnp.isfinite(jnp.asarray(value)))):
+            raise ValueError(f"EnvParams.{name} must be finite, got {value}")
     for name in _POSITIVE:
         if not float(jnp.min(jnp.asarray(values[name]))) > 0:
             raise ValueError(f"EnvParams.{name} must be > 0, got {values[name]}")

@@ -47,6 +47,8 @@ def _play_pairs(env, params, pairings, pairing_keys, num_episodes) -> list[dict]
     with its key, all in one batched rollout."""
     if num_episodes < 2 or num_episodes % 2:
         raise ValueError(f"match: num_episodes must be even and >= 2, got {num_episodes}")
+    if not pairings:
+        raise ValueError("match: no pairing to play: give at least two policies")
     half = num_episodes // 2
     pairs, keys = [], []
     for (first, second), k in zip(pairings, pairing_keys):

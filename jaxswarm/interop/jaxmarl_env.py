@@ -9,7 +9,7 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from jaxswarm.env import AutoReset, EnvParams, EnvState, PursuitEvasion
+from jaxswarm.env import AutoReset, EnvParams, EnvState, PursuitEvasion, validate_params
 
 
 def agent_names(env: PursuitEvasion) -> list[str]:
@@ -48,7 +48,7 @@ class JaxMARLEnv:
 
     def __init__(self, env: PursuitEvasion, params: EnvParams | None = None):
         self.env = env
-        self.params = env.default_params if params is None else params
+        self.params = validate_params(env.default_params if params is None else params)
         self.agents = agent_names(env)
         self.num_agents = len(self.agents)
         self.observation_spaces = {a: Box(-jnp.inf, jnp.inf, (env.obs_dim,)) for a in self.agents}

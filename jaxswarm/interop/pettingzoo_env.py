@@ -11,7 +11,7 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from jaxswarm.env import EnvParams, PursuitEvasion
+from jaxswarm.env import EnvParams, PursuitEvasion, validate_params
 from jaxswarm.interop.jaxmarl_env import agent_names
 
 
@@ -29,7 +29,7 @@ class PettingZooParallelEnv(ParallelEnv):
         seed: int = 0,
     ):
         self.env = PursuitEvasion() if env is None else env
-        self.params = self.env.default_params if params is None else params
+        self.params = validate_params(self.env.default_params if params is None else params)
         self.possible_agents = agent_names(self.env)
         self.agents: list[str] = []
         self._index = {a: i for i, a in enumerate(self.possible_agents)}

@@ -6,11 +6,18 @@ buffer, opponent pool, env states, keys and counters, and the kept candidates, s
 continues exactly) and "policy" (the run's output policy parameters,
 `jaxswarm.training.selection`; all that `jaxswarm.load_policy` reads). `RunDir.checkpointer`
 makes the `Checkpointer` of a run directory.
+
+Once orbax has written a checkpoint, `checkpoints/<step>/jaxswarm.json` records the SHA-256 of
+each of its files and the run's identity (`RunDir.identity`: run id, config digest,
+algorithm, seeds, team size). Restore checks both: a checkpoint of another run is refused
+naming what differs, and a damaged one (a file changed or missing, or no record because the
+save was interrupted) is passed over for the newest intact one, with a note on stderr.
 """
 
 from __future__ import annotations
 
 import os
+import sys
 from typing import Any
 
 import jax
@@ -18,7 +25,10 @@ import jax.numpy as jnp
 import numpy as np
 import orbax.checkpoint as ocp
 
+from jaxswarm.runs.rundir import digest, read_json, write_json
+
 ITEMS = ("state", "policy")
+RECORD = "jaxswarm.json"
 
 
 def _is_key(x: Any) -> bool:
@@ -53,21 +63,25 @@ def _abstract(tree: Any) -> Any:
 
 
 class Checkpointer:
-    """Saves and restores (state, policy) pairs in the folder `path`, keeping the last `keep`.
-    Saving is asynchronous (`wait` blocks until the files are written; the runner waits before
-    its next chunk), and a checkpoint only becomes visible once complete."""
+    """Saves and restores (state, policy) pairs in the folder `path`, keeping the last `keep`;
+    each checkpoint records `identity` (a dict, or None for a run without one) and restore
+    requires the same. Saving is asynchronous (`wait` blocks until the files are written; the
+    runner waits before its next chunk), and a checkpoint only becomes visible once complete."""
 
-    def __init__(self, path: str, keep: int = 1):
+    def __init__(self, path: str, keep: int = 1, identity: dict | None = None):
         path = os.path.abspath(path)
         options = ocp.CheckpointManagerOptions(max_to_keep=keep, create=True)
         handlers = {item: ocp.StandardCheckpointHandler() for item in ITEMS}
         self.manager = ocp.CheckpointManager(path, options=options, item_handlers=handlers)
         self.path = path
+        self.identity = identity
+        self.pending: list[int] = []  # saved, not yet recorded
 
     def latest_step(self) -> int | None:
         return self.manager.latest_step()
 
     def save(self, step: int, state: Any, policy: Any) -> None:
+        """Starts writing checkpoint `step` (`wait` completes it and writes its record)."""
         self.manager.save(
             step,
             args=ocp.args.Composite(
@@ -75,11 +89,81 @@ class Checkpointer:
                 policy=ocp.args.StandardSave(_to_saveable(policy)),
             ),
         )
+        self.pending.append(step)
+
+    def wait(self) -> None:
+        """Blocks until the checkpoints saved are written, then records their files' digests
+        and the run's identity."""
+        self.manager.wait_until_finished()
+        pending, self.pending = self.pending, []
+        for step in pending:
+            if jax.process_index() == 0:
+                folder = self._folder(step)
+                files = {rel: digest(os.path.join(folder, rel)) for rel in _files(folder)}
+                record = {"identity": self.identity, "step": step, "sha256": files}
+                write_json(os.path.join(folder, RECORD), record)
+
+    def _folder(self, step: int) -> str:
+        return os.path.join(self.path, str(step))
+
+    def _check(self, step: int, item: str) -> tuple[str | None, str | None]:
+        """(why checkpoint `step` is damaged or None, why it belongs to another run or None),
+        over the files of `item`."""
+        folder = self._folder(step)
+        if self.identity is None:  # a run without an identity: its checkpoints have none
+            return None, None
+        try:
+            record = read_json(os.path.join(folder, RECORD))
+            recorded, files = record["identity"], record["sha256"]
+        except (OSError, ValueError, KeyError, TypeError):
+            return f"it has no intact {RECORD} (an interrupted save?)", None
+        if not isinstance(recorded, dict):
+            return None, "it records no run identity (another program or jaxswarm wrote it)"
+        if recorded != self.identity:
+            short = lambda v: f"{v[:8]}..." if isinstance(v, str) and len(v) > 16 else repr(v)
+            diff = [
+                f"{k} {short(recorded.get(k))} there, {short(v)} here"
+                for k, v in self.identity.items()  # the run id and config digest last
+                if recorded.get(k) != v
+            ]
+            return None, "; ".join(diff)
+        present = set(_files(folder, item))
+        listed = {rel for rel in files if rel.split(os.sep)[0] == item}
+        for rel in sorted(listed | present):
+            if rel not in present:
+                return f"{rel} is missing", None
+            if rel not in listed:
+                return f"{rel} is not in its record", None
+            if digest(os.path.join(folder, rel)) != files[rel]:
+                return f"{rel} differs from its recorded SHA-256", None
+        return None, None
+
+    def _intact_step(self, item: str, step: int | None, missing: str) -> int:
+        """`step`, or the newest checkpoint whose `item` is intact (a note on stderr for each
+        newer damaged one); ValueError for a checkpoint of another run or none intact."""
+        steps = [step] if step is not None else sorted(self.manager.all_steps(), reverse=True)
+        if not steps:
+            raise FileNotFoundError(missing)
+        damaged = []
+        for s in steps:
+            broken, foreign = self._check(s, item)
+            if foreign:
+                raise ValueError(f"checkpoint {s} in {self.path} belongs to another run: {foreign}")
+            if not broken:
+                for bad, why in damaged:
+                    print(
+                        f"jaxswarm: checkpoint {bad} in {self.path} is damaged ({why}); "
+                        f"using checkpoint {s}",
+                        file=sys.stderr,
+                    )
+                return s
+            damaged.append((s, broken))
+        bad, why = damaged[0]
+        more = f" (and {len(damaged) - 1} older ones)" if len(damaged) > 1 else ""
+        raise ValueError(f"checkpoint {bad} in {self.path} is damaged{more}: {why}")
 
     def _restore(self, item: str, like: Any, step: int | None, missing: str) -> tuple[int, Any]:
-        step = self.latest_step() if step is None else step
-        if step is None:
-            raise FileNotFoundError(missing)
+        step = self._intact_step(item, step, missing)
         where = f"checkpoint {step} in {self.path}"
         try:
             stored = self.manager.item_metadata(step)[item]
@@ -99,22 +183,42 @@ class Checkpointer:
         return step, _from_saveable(out[item], like)
 
     def restore(self, like_state: Any, step: int | None = None) -> tuple[int, Any]:
-        """(step, state) of checkpoint `step` (default: the latest), shaped like `like_state`.
+        """(step, state) of checkpoint `step` (default: the newest intact one), shaped like
+        `like_state`.
 
         Raises FileNotFoundError when there is none and ValueError when its arrays do not match
-        `like_state` (a different config).
+        `like_state` (a different config), it belongs to another run, or none is intact.
         """
         return self._restore("state", like_state, step, "no checkpoint to resume from")
 
     def restore_policy(self, like_policy: Any, step: int | None = None) -> Any:
-        """The policy parameters of checkpoint `step` (default: the latest); errors as `restore`."""
-        return self._restore("policy", like_policy, step, "no checkpoint in this run directory")[1]
+        """The policy parameters of checkpoint `step` (default: the newest intact one); errors
+        as `restore`."""
+        missing = f"no checkpoint in {self.path}"
+        return self._restore("policy", like_policy, step, missing)[1]
 
-    def wait(self) -> None:
-        self.manager.wait_until_finished()
+    def drop_after(self, step: int) -> None:
+        """Deletes the checkpoints after `step` (damaged ones a resume passed over)."""
+        for s in self.manager.all_steps():
+            if s > step:
+                self.manager.delete(s)
 
     def close(self) -> None:
+        self.wait()
         self.manager.close()
+
+
+def _files(folder: str, under: str = "") -> list[str]:
+    """The files below `folder` (below its subfolder `under` if given), relative to it, but
+    for the record."""
+    top = os.path.join(folder, under)
+    found = []
+    for root, _, names in os.walk(top):
+        for name in names:
+            rel = os.path.relpath(os.path.join(root, name), folder)
+            if rel != RECORD:
+                found.append(rel)
+    return sorted(found)
 
 
 def _layout(tree: Any) -> dict[str, str]:

@@ -62,7 +62,7 @@ def load_learner(run_dir: str, seed_index: int = 0):
 
 def _run_state(run_dir: str, config: TrainConfig, trainer: Trainer) -> tuple[int, RunState]:
     keys = jax.random.split(jax.random.key(0), config.num_seeds)
-    return _restore(run_dir, "state", jax.eval_shape(make_init(trainer), keys))
+    return _restore(run_dir, config, "state", jax.eval_shape(make_init(trainer), keys))
 
 
 def _output_policy(run_dir: str, config: TrainConfig, trainer: Trainer, seed_index: int) -> Any:
@@ -71,12 +71,12 @@ def _output_policy(run_dir: str, config: TrainConfig, trainer: Trainer, seed_ind
             jax.random.split(jax.random.key(0), config.num_seeds)
         )
     )
-    params = _restore(run_dir, "policy", like)[1]
+    params = _restore(run_dir, config, "policy", like)[1]
     return jax.tree.map(lambda x: x[seed_index], params)
 
 
-def _restore(run_dir: str, item: str, like: Any) -> tuple[int, Any]:
-    ckpt = RunDir(run_dir).checkpointer()
+def _restore(run_dir: str, config: TrainConfig, item: str, like: Any) -> tuple[int, Any]:
+    ckpt = RunDir(run_dir).checkpointer(config=config)  # checks the run's identity
     try:
         if item == "policy":
             return None, ckpt.restore_policy(like)

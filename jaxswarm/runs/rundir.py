@@ -1,16 +1,22 @@
 """A training run's directory: the one module that reads and writes the files in it.
 
     runs/train/
+      run.json         the run's identity: a run id made when the run was created
       config.json      the run's `TrainConfig` as JSON, written when the run starts
       sessions.jsonl   one line per session that ran it: versions, git revision, devices, argv
       metrics.jsonl    one line per chunk and seed, appended as the run goes
       curves.png       the training curves, drawn from metrics.jsonl at the end
       final.json       the output policy's final evaluation
       checkpoints/     orbax checkpoints (`jaxswarm.runs.checkpoint`): the whole run state and
-                       the output policy
+                       the output policy, each with a record of its files' digests and the
+                       run's identity
+      run.lock         held by the process writing the run, while it runs
 
 Every file is written atomically (a temporary file renamed into place) or appended line by
-line, so an interrupted run leaves no half-written file. The runner, `load_policy`, the
+line, so an interrupted run leaves no half-written file; a metrics line torn by a full disk
+is dropped when the file is read. One process at a time writes a run (`RunDir.lock`), and
+`--overwrite` deletes only the files above, only where run.json marks a jaxswarm run. The
+runner, `load_policy`, the
 tournament, the credit view and the experiments all go through `RunDir`:
 
     run = RunDir("runs/train")
@@ -21,16 +27,23 @@ tournament, the credit view and the experiments all go through `RunDir`:
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
 import json
 import os
 import shutil
+import socket
 import subprocess
+import sys
 import time
+import uuid
+from collections.abc import Iterator
 from typing import Any
 
 from jaxswarm.training.config import TrainConfig, config_from_dict, config_to_dict
 
-CONFIG, SESSIONS, METRICS, CURVES, FINAL, CHECKPOINTS = (
+MARKER, CONFIG, SESSIONS, METRICS, CURVES, FINAL, CHECKPOINTS = (
+    "run.json",
     "config.json",
     "sessions.jsonl",
     "metrics.jsonl",
@@ -38,7 +51,11 @@ CONFIG, SESSIONS, METRICS, CURVES, FINAL, CHECKPOINTS = (
     "final.json",
     "checkpoints/",
 )
-FILES = (CONFIG, SESSIONS, METRICS, CURVES, FINAL, CHECKPOINTS)
+FILES = (MARKER, CONFIG, SESSIONS, METRICS, CURVES, FINAL, CHECKPOINTS)
+LOCK = "run.lock"
+# what a run's identity compares, besides its run id: the config but for where the run lives,
+# how a session starts it and on how many devices (a moved run resumes, on any devices)
+NOT_IDENTITY = ("out", "resume", "devices")
 PACKAGES = ("jax", "jaxlib", "flax", "optax", "chex", "distrax", "flashbax", "orbax-checkpoint")
 
 
@@ -54,6 +71,57 @@ def write_text(path: str, text: str) -> None:
 def write_json(path: str, data: dict) -> None:
     """Writes JSON atomically (`write_text`)."""
     write_text(path, json.dumps(data, indent=2))
+
+
+def read_json(path: str) -> Any:
+    """A JSON file; ValueError naming the file and what is wrong when it is not JSON (an empty
+    or truncated file included)."""
+    with open(path) as f:
+        text = f.read()
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as err:
+        what = "empty" if not text.strip() else f"not valid JSON ({err.msg} at line {err.lineno})"
+        raise ValueError(f"{path} is {what}") from None
+
+
+def read_jsonl(path: str) -> list[dict[str, Any]]:
+    """The records of a JSON-lines file ([] when it is missing). A last line cut short (a disk
+    that filled during an append) is dropped with a note on stderr; any other broken line is a
+    ValueError naming the file and the line."""
+    if not os.path.exists(path):
+        return []
+    with open(path) as f:
+        lines = f.read().split("\n")
+    records = []
+    for number, line in enumerate(lines, 1):
+        if not line.strip():
+            continue
+        try:
+            records.append(json.loads(line))
+        except json.JSONDecodeError:
+            if number == len(lines):  # no newline after it: an append that did not finish
+                print(
+                    f"jaxswarm: {path}: line {number} is cut short (an interrupted write); "
+                    "it is ignored",
+                    file=sys.stderr,
+                )
+                continue
+            raise ValueError(f"{path}: line {number} is not valid JSON") from None
+    return records
+
+
+def digest(path: str) -> str:
+    """The SHA-256 of a file's bytes, in hex."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+class RunDirInUse(BlockingIOError):
+    """Another process holds the run directory's lock."""
 
 
 class RunDir:
@@ -78,6 +146,89 @@ class RunDir:
         """Whether a run was started here (its config.json exists)."""
         return os.path.exists(self.file(CONFIG))
 
+    def is_jaxswarm_run(self) -> bool:
+        """Whether jaxswarm made this run directory (its run.json and config.json exist)."""
+        return self.is_run() and os.path.isfile(self.file(MARKER))
+
+    # ------------------------------------------------------------------ run.json, identity
+    def run_id(self) -> str | None:
+        """The id made when the run was created (None for a run without run.json: one an
+        earlier jaxswarm wrote)."""
+        if not os.path.isfile(self.file(MARKER)):
+            return None
+        marker = read_json(self.file(MARKER))
+        if not isinstance(marker, dict) or not isinstance(marker.get("run_id"), str):
+            raise ValueError(f"{self.file(MARKER)} is not a jaxswarm run marker")
+        return marker["run_id"]
+
+    def identity(self, config: TrainConfig) -> dict[str, Any] | None:
+        """What each checkpoint of this run records and restore compares: the run id, a
+        digest of the config (but for `NOT_IDENTITY`), the algorithm, the first seed, the
+        seed count and the team size. None for a run without run.json."""
+        run_id = self.run_id()
+        if run_id is None:
+            return None
+        saved = config_to_dict(config)
+        for name in NOT_IDENTITY:
+            saved.pop(name)
+        text = json.dumps(saved, sort_keys=True)
+        return {
+            "algo": config.algo,
+            "seed": config.seed,
+            "num_seeds": config.num_seeds,
+            "team_size": config.env.team_size,
+            "config_sha256": hashlib.sha256(text.encode()).hexdigest(),
+            "run_id": run_id,
+        }
+
+    # ------------------------------------------------------------------ run.lock
+    @contextlib.contextmanager
+    def lock(self) -> Iterator[None]:
+        """Holds the run directory's lock (an advisory `flock` on run.lock, which the system
+        releases however the process ends) while the block runs; RunDirInUse naming the
+        holder when another process has it. A run.lock left by a killed process is taken
+        over, with a note on stderr naming it. Without a directory there is nothing to lock."""
+        if not os.path.isdir(self.path):
+            yield
+            return
+        try:
+            import fcntl
+        except ImportError:  # no flock (Windows): runs are not locked
+            yield
+            return
+        path = self.file(LOCK)
+        while True:
+            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                holder = os.pread(fd, 200, 0).decode(errors="replace").strip() or "unknown"
+                os.close(fd)
+                raise RunDirInUse(
+                    f"{self.path} is in use by another jaxswarm process ({holder}): wait for "
+                    "it to end, or choose another --out"
+                ) from None
+            try:
+                same = os.fstat(fd).st_ino == os.stat(path).st_ino
+            except FileNotFoundError:  # its holder removed it as we opened it
+                same = False
+            if same:
+                break
+            os.close(fd)
+        left = os.pread(fd, 200, 0).decode(errors="replace").strip()
+        if left:
+            print(
+                f"jaxswarm: {path} was left by {left}, which no longer runs; taken over",
+                file=sys.stderr,
+            )
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"pid {os.getpid()} on {socket.gethostname()}\n".encode(), 0)
+        try:
+            yield
+        finally:
+            os.unlink(path)  # while still held: a process waiting on it opens a new file
+            os.close(fd)
+
     def finished(self) -> bool:
         """Whether the run ended (its final.json exists)."""
         return os.path.exists(self.file(FINAL))
@@ -87,12 +238,19 @@ class RunDir:
         """config.json as written; FileNotFoundError naming the directory when it is no run."""
         if not self.is_run():
             raise FileNotFoundError(f"{self.path} is not a training run (no config.json)")
-        with open(self.file(CONFIG)) as f:
-            return json.load(f)
+        saved = read_json(self.file(CONFIG))
+        if not isinstance(saved, dict):
+            raise ValueError(f"{self.file(CONFIG)} holds no config (a JSON object)")
+        return saved
 
     def read_config(self) -> TrainConfig:
-        """The run's `TrainConfig`; ValueError naming an unknown or invalid field."""
-        return config_from_dict(self.read_config_dict())
+        """The run's `TrainConfig`; ValueError naming the file and an unknown or invalid
+        field."""
+        data = self.read_config_dict()
+        try:
+            return config_from_dict(data)
+        except ValueError as err:
+            raise ValueError(f"{self.file(CONFIG)}: {err}") from None
 
     def write_config(self, config: TrainConfig) -> dict[str, Any]:
         """Writes config.json (without `resume`: how a session starts the run is not part of
@@ -103,15 +261,10 @@ class RunDir:
         return saved
 
     # ------------------------------------------------------------------ metrics.jsonl
-    def _metrics_lines(self) -> list[str]:
-        if not os.path.exists(self.file(METRICS)):
-            return []
-        with open(self.file(METRICS)) as f:
-            return [line for line in f if line.strip()]
-
     def read_metrics(self) -> list[dict[str, Any]]:
-        """Every metrics line, in order ([] before the first chunk)."""
-        return [json.loads(line) for line in self._metrics_lines()]
+        """Every metrics line, in order ([] before the first chunk; a last line cut short by
+        an interrupted append is dropped, `read_jsonl`)."""
+        return read_jsonl(self.file(METRICS))
 
     def chunks_done(self) -> int:
         """The last chunk with a metrics line (0 before the first)."""
@@ -126,8 +279,8 @@ class RunDir:
         """Drops the lines of chunks after `last_chunk` (written before an interruption, but
         not covered by a checkpoint), atomically."""
         if os.path.exists(self.file(METRICS)):
-            kept = [x for x in self._metrics_lines() if json.loads(x)["chunk"] <= last_chunk]
-            write_text(self.file(METRICS), "".join(kept))
+            kept = [r for r in self.read_metrics() if r["chunk"] <= last_chunk]
+            write_text(self.file(METRICS), "".join(json.dumps(r) + "\n" for r in kept))
 
     def plot_curves(self) -> None:
         """Draws curves.png from metrics.jsonl."""
@@ -140,8 +293,7 @@ class RunDir:
         """final.json, or None before the run has ended."""
         if not self.finished():
             return None
-        with open(self.file(FINAL)) as f:
-            return json.load(f)
+        return read_json(self.file(FINAL))
 
     def write_final(self, final: dict[str, Any]) -> None:
         write_json(self.file(FINAL), final)
@@ -153,13 +305,34 @@ class RunDir:
             f.write(json.dumps(session_record(start_chunk)) + "\n")
 
     # ------------------------------------------------------------------ the directory
-    def create(self, config: TrainConfig) -> None:
-        """Makes the directory and writes config.json."""
+    def create(self, config: TrainConfig, new: bool = True) -> None:
+        """Makes the directory, run.json (a new run id: a `new` run; a resumed one keeps its
+        own) and config.json."""
         os.makedirs(self.path, exist_ok=True)
+        if new:
+            marker = {
+                "jaxswarm_run": 1,
+                "run_id": uuid.uuid4().hex,
+                "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+            }
+            write_json(self.file(MARKER), marker)
         self.write_config(config)
 
+    def check_overwrite(self) -> None:
+        """FileExistsError where files a run writes are here but run.json and config.json do
+        not mark a jaxswarm run: a directory of other files that happen to share a name
+        (checkpoints/, final.json) keeps them."""
+        if self.holds_run() and not self.is_jaxswarm_run():
+            theirs = ", ".join(n for n in FILES if os.path.exists(self.file(n)))
+            raise FileExistsError(
+                f"--overwrite: {self.path} holds {theirs} but no jaxswarm run (run.json and "
+                "config.json): nothing deleted; choose another --out"
+            )
+
     def delete_run(self) -> None:
-        """Deletes the files a run writes (and their temporary copies), nothing else."""
+        """Deletes the files a run writes (and their temporary copies), nothing else, where
+        they are a jaxswarm run's (`check_overwrite`)."""
+        self.check_overwrite()
         for name in FILES:
             path = self.file(name)
             if name.endswith("/"):
@@ -168,11 +341,13 @@ class RunDir:
                 if os.path.isfile(file):
                     os.remove(file)
 
-    def checkpointer(self, keep: int = 1):
-        """The run's `Checkpointer` over checkpoints/, keeping the last `keep`."""
+    def checkpointer(self, keep: int = 1, config: TrainConfig | None = None):
+        """The run's `Checkpointer` over checkpoints/, keeping the last `keep`; with the run's
+        `config`, each checkpoint records the run's `identity` and restore checks it."""
         from jaxswarm.runs.checkpoint import Checkpointer
 
-        return Checkpointer(self.checkpoints, keep)
+        identity = self.identity(config) if config is not None else None
+        return Checkpointer(self.checkpoints, keep, identity)
 
     def check_resumes(self, config: TrainConfig) -> None:
         """ValueError naming every field in which `config` differs from the run here, but for
@@ -182,7 +357,7 @@ class RunDir:
             raise FileNotFoundError(f"--resume: no run in {self.path} (config.json missing)")
         previous = self.read_config_dict()
         previous.pop("resume", None)
-        config_from_dict(previous)  # validates the saved file
+        self.read_config()  # validates the saved file
         given = config_to_dict(config)
         given.pop("resume")
         diff = differences(previous, json.loads(json.dumps(given)), skip=("out", "devices"))

@@ -17,7 +17,9 @@ from its last checkpoint.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import os
 import time
 from collections.abc import Callable
 from typing import Any
@@ -30,9 +32,7 @@ from jaxswarm.runs.checkpoint import Checkpointer
 from jaxswarm.runs.programs import Programs, RunState, compiled, program_key
 from jaxswarm.runs.rundir import FILES, RunDir
 from jaxswarm.training import sharding
-from jaxswarm.training.config import TrainConfig
-
-FINAL_STREAM, RESELECT_STREAM = 20_000, 30_000  # seed offsets of the end-of-run episodes
+from jaxswarm.training.config import EVAL_STREAM, FINAL_STREAM, RESELECT_STREAM, TrainConfig
 
 
 def _stream_keys(config: TrainConfig, offset: int) -> jax.Array:
@@ -94,31 +94,52 @@ def run(config: TrainConfig, progress: bool = True, overwrite: bool = False) -> 
         )
     trainer, programs = compiled(program_key(config))  # builds; compiles at first call
     run_dir = RunDir(config.out)
-    open_run_dir(run_dir, config, overwrite)
-    progress = progress and sharding.is_writer()
-    seeds = np.arange(config.seed, config.seed + config.num_seeds)
-    state = programs.init(jax.vmap(jax.random.key)(seeds))
-    ckpt = run_dir.checkpointer(keep=2)
-    try:
+    if sharding.is_writer() and not config.resume:
+        os.makedirs(config.out, exist_ok=True)
+    with run_dir.lock() if sharding.is_writer() else contextlib.nullcontext():
+        open_run_dir(run_dir, config, overwrite)
+        progress = progress and sharding.is_writer()
+        seeds = np.arange(config.seed, config.seed + config.num_seeds)
+        state = programs.init(jax.vmap(jax.random.key)(seeds))
+        ckpt = run_dir.checkpointer(keep=2, config=config)
         start = 0
-        if config.resume and ckpt.latest_step() is not None:
-            start, state = ckpt.restore(state)
-            state = programs.place(state)
+        try:
+            if config.resume and ckpt.latest_step() is not None:
+                start, state = ckpt.restore(state)
+                state = programs.place(state)
+                if sharding.is_writer():
+                    ckpt.drop_after(start)  # damaged ones passed over
+            if sharding.is_writer():
+                run_dir.keep_metrics(start)
+                run_dir.append_session(start)
+            if progress:
+                print(_header(config, state, start))
+            state, reselected, seconds = _loop(
+                run_dir, config, programs, ckpt, state, start, progress
+            )
+            ckpt.wait()
+            final = _finish(run_dir, config, trainer, programs, state, reselected, seconds)
+        except KeyboardInterrupt:
+            ckpt.wait()
+            raise RunInterrupted(config, run_dir.chunks_done(), ckpt.latest_step()) from None
+        finally:
+            ckpt.close()
         if sharding.is_writer():
-            run_dir.keep_metrics(start)
-            run_dir.append_session(start)
-        if progress:
-            print(_header(config, state, start))
-        state, reselected, seconds = _loop(run_dir, config, programs, ckpt, state, start, progress)
-        ckpt.wait()
-        final = _finish(run_dir, config, trainer, programs, state, reselected, seconds)
-    finally:
-        ckpt.close()
-    if sharding.is_writer():
-        run_dir.plot_curves()
+            run_dir.plot_curves()
     if progress:
         print(_summary(config, final))
     return RunResult(config, final, state, programs.output(state), trainer.algo.policy)
+
+
+class RunInterrupted(KeyboardInterrupt):
+    """Ctrl-C (SIGINT) stopped a run; its message says where it can be resumed from."""
+
+    def __init__(self, config: TrainConfig, done: int, checkpoint: int | None):
+        kept = f"chunk {checkpoint}'s checkpoint" if checkpoint else "no checkpoint yet"
+        super().__init__(
+            f"interrupted after chunk {done} of {config.num_chunks} (the run keeps {kept}); "
+            f"resume with: jaxswarm train --resume --out {config.out}"
+        )
 
 
 def _loop(
@@ -144,7 +165,16 @@ def _loop(
         desc="env steps",
         disable=not progress,
     )
-    eval_key = jax.random.key(config.seed + 10_000)
+    try:  # closed however the loop ends, so that an error's line starts a line of its own
+        return _chunks(run_dir, config, programs, ckpt, state, start, bar)
+    finally:
+        bar.close()
+
+
+def _chunks(run_dir, config, programs: Programs, ckpt: Checkpointer, state, start: int, bar):
+    """`_loop`'s chunks, showing progress on `bar`."""
+    seeds, steps = config.num_seeds, config.steps_per_chunk
+    eval_key = jax.random.key(config.seed + EVAL_STREAM)
     reselect_keys = _stream_keys(config, RESELECT_STREAM)
     reselected = None
     t_start = time.perf_counter()
@@ -168,7 +198,6 @@ def _loop(
             run_dir.append_metrics(_records(config, c + 1, t_chunk, metrics, ev, best))
         diverged = _non_finite(config, metrics, sharding.to_host(programs.finite(train.algo)))
         if diverged:  # no checkpoint of this state: the last one written stays the latest
-            bar.close()
             ckpt.wait()
             kept = ckpt.latest_step()
             keeps = f"keeps chunk {kept}'s checkpoint in {run_dir.checkpoints}"
@@ -183,7 +212,6 @@ def _loop(
             win_random=f"{float(np.mean(ev['random']['win_rate'])):.2f}",
             critic=f"{float(np.mean(metrics[CRITIC_LOSS])):.3f}",
         )
-    bar.close()
     return state, reselected, time.perf_counter() - t_start
 
 
@@ -229,7 +257,9 @@ def open_run_dir(run_dir: RunDir, config: TrainConfig, overwrite: bool = False) 
     `overwrite`), or checks the one there on resume."""
     if config.resume:
         run_dir.check_resumes(config)
-    elif not overwrite and run_dir.holds_run():
+    elif overwrite:
+        run_dir.check_overwrite()
+    elif run_dir.holds_run():
         raise FileExistsError(
             f"{config.out} already holds a run: pass --resume to continue it, --overwrite to "
             "replace it, or another --out"
@@ -238,7 +268,7 @@ def open_run_dir(run_dir: RunDir, config: TrainConfig, overwrite: bool = False) 
     if sharding.is_writer():
         if overwrite:
             run_dir.delete_run()
-        run_dir.create(config)
+        run_dir.create(config, new=not config.resume)
     sharding.barrier(f"opened {config.out}")
 
 

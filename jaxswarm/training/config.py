@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from types import SimpleNamespace
 from typing import Any, Literal
 
 from jaxswarm.algos import (
@@ -29,11 +30,15 @@ from jaxswarm.algos import (
     SMFMARLConfig,
     SQDDPGConfig,
 )
-from jaxswarm.algos.base import AlgorithmConfig, check_config
+from jaxswarm.algos.base import INT32, AlgorithmConfig, check_config, check_types
 from jaxswarm.env import N_OBS, N_OBS_ALLIES, TEAM_SIZE, EnvParams
 
 SELECTION_RIVALS = ("random", "pursuit")  # the reference policies a policy is selected on
-SELECTION_SCORES = ("min_win_rate", "mean_win_rate")
+# seed offsets of a run's evaluation episodes, each chunk's and the end-of-run ones; its keys
+# are jax.random.key(seed + offset) of int32 seeds, so the seeds that give distinct runs end
+# below the largest int32 less the largest offset
+EVAL_STREAM, FINAL_STREAM, RESELECT_STREAM = 10_000, 20_000, 30_000
+MAX_SEED = INT32[1] - RESELECT_STREAM
 PER_ALPHA, PER_BETA = 0.6, 0.4  # prioritised replay: priority exponent, initial IS exponent
 
 
@@ -211,7 +216,6 @@ class SelectConfig:
                 (even(self.eval_episodes), "eval_episodes must be even and >= 2"),
                 (even(self.final_eval_episodes), "final_eval_episodes must be even and >= 2"),
                 (self.candidates >= 0, "candidates must be >= 0"),
-                (self.score in SELECTION_SCORES, f"score must be one of {list(SELECTION_SCORES)}"),
             ],
         )
 
@@ -271,6 +275,10 @@ class TrainConfig:
             [
                 (self.algo in ALGORITHMS, f"algo must be one of {sorted(ALGORITHMS)}"),
                 (self.total_env_steps >= 1, "total_env_steps must be >= 1"),
+                (
+                    0 <= self.seed <= MAX_SEED - self.num_seeds,
+                    f"seed must be in [0, {MAX_SEED} - num_seeds = {MAX_SEED - self.num_seeds}]",
+                ),
                 (self.chunk_env_steps >= 1, "chunk_env_steps must be >= 1"),
                 (self.checkpoint_every >= 1, "checkpoint_every must be >= 1"),
                 (self.num_seeds >= 1, "num_seeds must be >= 1"),
@@ -280,6 +288,17 @@ class TrainConfig:
                     "replay.buffer_size must hold one collection phase, 2 * collect.num_envs "
                     f"* collect.rollout_len = {2 * replayed} team transitions",
                 ),
+            ],
+        )
+        check_config(
+            self,
+            "",
+            [
+                (
+                    self.num_chunks * self.steps_per_chunk <= INT32[1],
+                    f"total_env_steps must be <= {INT32[1]} - chunk_env_steps once rounded up "
+                    "to whole chunks (the env-step counter is an int32)",
+                )
             ],
         )
         algo = self.algo_config
@@ -361,6 +380,8 @@ def _from_dict(cls: type, data: dict[str, Any], where: str) -> Any:
         elif isinstance(value, list):  # JSON has no tuples
             value = tuple(value)
         values[name] = value
+    # the types first: a config.json may hold anything, and the rules compare values
+    check_types(SimpleNamespace(**values), where.rstrip("."), cls)
     return cls(**values)
 
 

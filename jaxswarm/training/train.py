@@ -37,7 +37,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from jaxswarm.algos import Algorithm, TeamBatch
-from jaxswarm.env import GLOBAL_DIM, EnvParams, EnvState, PursuitEvasion, VecEnv
+from jaxswarm.env import GLOBAL_DIM, EnvParams, EnvState, PursuitEvasion, VecEnv, validate_params
 from jaxswarm.training import opponents
 from jaxswarm.training.config import PER_ALPHA, PER_BETA, TrainConfig
 from jaxswarm.training.replay import Replay, make_replay
@@ -79,11 +79,12 @@ class Trainer(NamedTuple):
 def env_params(config: TrainConfig, env: PursuitEvasion) -> EnvParams:
     """The game a run evaluates on: EnvParams' defaults with the config's episode length and
     advantage reward. Training episodes also start scattered at the `exploring_starts` rate."""
-    return env.default_params.replace(
+    params = env.default_params.replace(
         max_steps=config.env.max_steps,
         advantage_weight=config.env.advantage_weight,
         advantage_range=config.env.advantage_range,
     )
+    return validate_params(params)
 
 
 def make_collect(config: TrainConfig, env: PursuitEvasion, params: EnvParams, algo: Algorithm):

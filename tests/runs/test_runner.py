@@ -338,3 +338,144 @@ def test_a_run_directory_is_never_overwritten_and_resumes_only_with_its_config(r
         ": checkpoint_every: run 3, given 5; replay.batch_size: run 8, given 16"
     )
     assert (moved / "metrics.jsonl").read_text() == (out / "metrics.jsonl").read_text()
+
+
+# Faults met during a run: (the case as docs/reliability.md lists it, the line on stderr, the
+# exit status); RUN is the run directory
+FAULTS = [
+    (
+        "Ctrl-C (SIGINT) during chunk 3",
+        "jaxswarm train: interrupted after chunk 2 of 4 (the run keeps chunk 2's checkpoint); "
+        "resume with: jaxswarm train --resume --out RUN",
+        130,
+    ),
+    (
+        "the disk fills while a metrics line is appended",
+        "jaxswarm train: error: RUN/metrics.jsonl: No space left on device",
+        1,
+    ),
+    (
+        "`--resume` of a run whose metrics.jsonl ends in a line cut short",
+        "jaxswarm: RUN/metrics.jsonl: line 3 is cut short (an interrupted write); it is ignored",
+        0,
+    ),
+    (
+        "`--resume` where the newest checkpoint's data changed",
+        "jaxswarm: checkpoint 4 in RUN/checkpoints is damaged (state/DATA differs from its "
+        "recorded SHA-256); using checkpoint 3",
+        0,
+    ),
+    (
+        "`--resume` where checkpoints/ was copied from another run of the same config and seed",
+        "jaxswarm train: error: checkpoint 4 in RUN/checkpoints belongs to another run: run_id "
+        "OTHER... there, THIS... here",
+        2,
+    ),
+]
+FAULT = {case: (line, code) for case, line, code in FAULTS}
+
+
+def cli_train(run_dir, capsys, *args):
+    """(exit status, last stderr line with the run directory as RUN) of `jaxswarm train`."""
+    code = main(["train", *args])
+    err = capsys.readouterr().err.replace(str(run_dir), "RUN").splitlines()
+    return code, err
+
+
+def test_ctrl_c_names_the_resume_command_which_continues_from_the_runs_own_config(
+    result, tmp_path, monkeypatch, capsys
+):
+    out, config, res = result
+    _, programs = compiled(program_key(config))
+    chunk, calls = programs.chunk, []
+
+    def interrupted(state):
+        calls.append(1)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return chunk(state)
+
+    monkeypatch.setattr(programs, "chunk", interrupted)
+    run_dir = tmp_path / "stopped"
+    args = [*TINY_ARGS, "--checkpoint-every", "1", "--out", str(run_dir)]
+    code, err = cli_train(run_dir, capsys, *args)
+    assert (err[-1], code) == FAULT["Ctrl-C (SIGINT) during chunk 3"]
+    monkeypatch.undo()
+    # the command the line gives, as it is: the run's own config.json
+    assert main(["train", "--resume", "--out", str(run_dir)]) == 0
+    assert without_timing(json.loads((run_dir / "final.json").read_text())) == without_timing(
+        res.final
+    )
+    assert [r["chunk"] for r in records_of(run_dir)] == [1, 2, 3, 4]
+
+
+def test_a_full_disk_is_one_line_and_the_torn_metrics_line_is_dropped_on_resume(
+    result, tmp_path, monkeypatch, capsys
+):
+    out, config, res = result
+    append, calls = RunDir.append_metrics, []
+
+    def full(self, records):
+        calls.append(1)
+        if len(calls) < 3:
+            return append(self, records)
+        with open(self.file("metrics.jsonl"), "a") as f:
+            f.write(json.dumps(records[0])[:40])  # what fitted before the disk was full
+        raise OSError(28, "No space left on device", self.file("metrics.jsonl"))
+
+    monkeypatch.setattr(RunDir, "append_metrics", full)
+    run_dir = tmp_path / "full"
+    code, err = cli_train(run_dir, capsys, *TINY_ARGS, "--out", str(run_dir))
+    assert (err[-1], code) == FAULT["the disk fills while a metrics line is appended"]
+    monkeypatch.undo()
+    code, err = cli_train(run_dir, capsys, "--resume", "--out", str(run_dir))
+    torn = FAULT["`--resume` of a run whose metrics.jsonl ends in a line cut short"]
+    assert code == torn[1] and torn[0] in err
+    assert [r["chunk"] for r in records_of(run_dir)] == [1, 2, 3, 4]  # every line whole
+    assert without_timing(json.loads((run_dir / "final.json").read_text())) == without_timing(
+        res.final
+    )
+
+
+def state_data(run_dir, step):
+    """The largest data file of checkpoint `step`'s run state."""
+    files = [p for p in (run_dir / "checkpoints" / str(step) / "state").rglob("*") if p.is_file()]
+    return max((p for p in files if p.parent.name == "d"), key=lambda p: p.stat().st_size)
+
+
+def test_resume_passes_over_a_damaged_checkpoint_to_the_newest_intact_one(result, tmp_path, capsys):
+    out, config, res = result
+    copy = tmp_path / "damaged"
+    shutil.copytree(out, copy)
+    (copy / "final.json").unlink()
+    data = state_data(copy, 4)
+    flipped = bytearray(data.read_bytes())
+    flipped[len(flipped) // 2] ^= 0x01
+    data.write_bytes(bytes(flipped))
+    resumed = jaxswarm.run(tiny_config(out=str(copy), checkpoint_every=3, resume=True), False)
+    err = capsys.readouterr().err.replace(str(copy), "RUN")
+    line = FAULT["`--resume` where the newest checkpoint's data changed"][0]
+    assert line.replace("state/DATA", os.path.relpath(data, copy / "checkpoints" / "4")) in err
+    assert without_timing(resumed.final) == without_timing(res.final)
+    assert sorted(os.listdir(copy / "checkpoints")) == ["3", "4"]
+
+
+def test_resume_refuses_the_checkpoints_of_another_run_of_the_same_config(result, tmp_path, capsys):
+    out, config, res = result
+    other = tmp_path / "other"
+    runner.open_run_dir(RunDir(str(other)), tiny_config(out=str(other), checkpoint_every=3))
+    shutil.copytree(out / "checkpoints", other / "checkpoints")
+    code, err = cli_train(other, capsys, "--resume", "--out", str(other))
+    ids = RunDir(str(out)).run_id()[:8], RunDir(str(other)).run_id()[:8]
+    line, status = FAULT[
+        "`--resume` where checkpoints/ was copied from another run of the same config and seed"
+    ]
+    assert (err[-1], code) == (line.replace("OTHER", ids[0]).replace("THIS", ids[1]), status)
+    assert sorted(os.listdir(other / "checkpoints")) == ["3", "4"]  # nothing deleted
+
+
+def test_docs_reliability_lists_every_fault():
+    doc = (ROOT / "docs" / "reliability.md").read_text()
+    missing = [f"| {c} | `{line}` | {code} |" for c, line, code in FAULTS]
+    missing = [row for row in missing if row not in doc]
+    assert not missing, "\n".join(missing)
