@@ -230,8 +230,8 @@ def tournament(cfg: TournamentConfig) -> list[dict]:
     from jaxswarm.evaluation.evaluate import round_robin
     from jaxswarm.runs.rundir import write_json, write_text
 
-    os.makedirs(cfg.out, exist_ok=True)  # before the play: a directory that cannot be made
     env, params, entrants = load_entrants(cfg)
+    os.makedirs(cfg.out, exist_ok=True)  # before the play: a directory that cannot be made
     names = list(entrants)
     pairings = len(names) * (len(names) - 1) // 2
     print(f"{len(names)} entrants, {pairings} pairings of {cfg.episodes} episodes: {names}")

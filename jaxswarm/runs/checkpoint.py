@@ -97,8 +97,8 @@ class Checkpointer:
         self.manager.wait_until_finished()
         pending, self.pending = self.pending, []
         for step in pending:
-            if jax.process_index() == 0:
-                folder = self._folder(step)
+            folder = self._folder(step)
+            if jax.process_index() == 0 and os.path.isdir(folder):  # not yet rotated out
                 files = {rel: digest(os.path.join(folder, rel)) for rel in _files(folder)}
                 record = {"identity": self.identity, "step": step, "sha256": files}
                 write_json(os.path.join(folder, RECORD), record)

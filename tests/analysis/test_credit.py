@@ -18,7 +18,7 @@ def make_learner_run(path, algo, **changes):
     runner.open_run_dir(RunDir(str(path)), config)
     trainer = make_train(config)
     state = jax.jit(make_init(trainer))(jax.random.key(3)[None])
-    ckpt = RunDir(str(path)).checkpointer()
+    ckpt = RunDir(str(path)).checkpointer(config=config)
     ckpt.save(1, state, jax.vmap(trainer.policy)(state.train))
     ckpt.wait()
     ckpt.close()
