@@ -355,9 +355,8 @@ class RunDir:
         devices); FileNotFoundError when there is no run."""
         if not self.is_run():
             raise FileNotFoundError(f"--resume: no run in {self.path} (config.json missing)")
-        previous = self.read_config_dict()
-        previous.pop("resume", None)
-        self.read_config()  # validates the saved file
+        previous = json.loads(json.dumps(config_to_dict(self.read_config())))  # counts rounded
+        previous.pop("resume")
         given = config_to_dict(config)
         given.pop("resume")
         diff = differences(previous, json.loads(json.dumps(given)), skip=("out", "devices"))

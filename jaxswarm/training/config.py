@@ -227,8 +227,11 @@ class TrainConfig:
     Attributes:
         algo: the algorithm (smfmarl, mfac, maddpg, sqddpg, qmix, mfq, coma, mappo or ippo); its
             section below holds its hyper-parameters.
-        total_env_steps: env steps to collect (rounded up to whole chunks).
-        chunk_env_steps: env steps per compiled chunk (then evaluation, metrics, checkpoint).
+        total_env_steps: env steps to collect, rounded up to whole chunks when the config is
+            built (4,000,000 becomes 4,014,080 at the defaults): the config, and config.json,
+            hold the count the run makes, so no two values give one run.
+        chunk_env_steps: env steps per compiled chunk (then evaluation, metrics, checkpoint),
+            rounded up to whole collection phases the same way (50,000 becomes 50,176).
         checkpoint_every: chunks between checkpoints (the last chunk is always saved).
         seed: the first seed; the run covers `seed .. seed + num_seeds - 1`.
         num_seeds: seeds run at once, vmapped.
@@ -301,6 +304,9 @@ class TrainConfig:
                 )
             ],
         )
+        # the counts the run makes, as its programs round them (see the fields' docs)
+        object.__setattr__(self, "chunk_env_steps", self.steps_per_chunk)
+        object.__setattr__(self, "total_env_steps", self.num_chunks * self.steps_per_chunk)
         algo = self.algo_config
         checks = algo.run_checks(self.steps_per_iteration, self.env.max_steps)
         check_config(algo, self.algo, checks)

@@ -100,3 +100,11 @@ def test_the_cli_parses_sections_and_presets():
         "team",
     )
     assert parse_train_args(["--algo", "mfac", "--mfac.gamma", "0.9"]).mfac.gamma == 0.9
+
+
+def test_the_step_counts_are_rounded_as_the_run_makes_them_so_no_two_values_give_one_run():
+    given, made = TrainConfig(total_env_steps=4_000_000), TrainConfig(total_env_steps=4_014_080)
+    assert given == made and given.total_env_steps == 4_014_080 == given.num_chunks * 50_176
+    assert TrainConfig(chunk_env_steps=50_000).chunk_env_steps == 50_176  # 98 phases of 512
+    assert config_to_dict(given)["total_env_steps"] == 4_014_080  # what config.json holds
+    assert TrainConfig(total_env_steps=4_014_081).total_env_steps == 4_064_256  # one more chunk
