@@ -445,7 +445,7 @@ PYTHON = [
         'RunDir("RUN").read_config()  # config.json is cut short',
         lambda run: config_file(run, '{"algo": "mf').read_config(),
         ValueError,
-        "RUN/config.json is not valid JSON (Unterminated string starting at at line 1)",
+        "RUN/config.json is not valid JSON (Unterminated string starting at: line 1)",
     ),
     (
         'RunDir("RUN").read_config()  # config.json holds a list',

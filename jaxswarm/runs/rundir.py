@@ -81,7 +81,7 @@ def read_json(path: str) -> Any:
     try:
         return json.loads(text)
     except json.JSONDecodeError as err:
-        what = "empty" if not text.strip() else f"not valid JSON ({err.msg} at line {err.lineno})"
+        what = "empty" if not text.strip() else f"not valid JSON ({err.msg}: line {err.lineno})"
         raise ValueError(f"{path} is {what}") from None
 
 
