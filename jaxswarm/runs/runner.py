@@ -81,9 +81,13 @@ def run(config: TrainConfig, progress: bool = True, overwrite: bool = False) -> 
     A later run in the same process whose config differs only in `out`, `resume`, `seed` or
     `checkpoint_every` reuses the compiled programs instead of tracing and compiling again.
 
-    Raises FileExistsError when `out` already holds a run (and neither `resume` nor
-    `overwrite` is on), FileNotFoundError when `resume` finds no run, ValueError when the run
-    there has another config or its checkpoint does not match, and DivergedError when a
+    The process holds `out`'s lock (`RunDir.lock`) from before it reads the directory to the
+    end. Raises RunDirInUse (a BlockingIOError) when another process holds it,
+    FileExistsError when `out` already holds a run (and neither `resume` nor `overwrite` is
+    on) or `overwrite` finds files of no jaxswarm run, FileNotFoundError when `resume` finds
+    no run, ValueError when the run there has another config or its checkpoint does not
+    match or belongs to another run, RunInterrupted (a KeyboardInterrupt naming the resume
+    command) on Ctrl-C, and DivergedError when a
     chunk's metrics or the algorithm's parameters became NaN or infinite: that chunk's
     metrics line is written, its state is not checkpointed, and the run's latest checkpoint
     is the last one before it.
