@@ -117,9 +117,9 @@ def train(args) -> dict:
     from jaxswarm.runs.runner import run
     from jaxswarm.training import sharding
 
-    config, overwrite, processes = args
+    config, session, processes = args
     sharding.initialize(*processes)
-    return run(config, overwrite=overwrite).final
+    return run(config, overwrite=session.overwrite, track=session.track).final
 
 
 def parse_train_args(args: list[str]):
@@ -130,27 +130,54 @@ def parse_train_args(args: list[str]):
 
     parser = argparse.ArgumentParser(add_help=False, allow_abbrev=False, exit_on_error=False)
     parser.add_argument("--preset", default=None)
+    parser.add_argument("--config", default=None)
     try:
         known, rest = parser.parse_known_args(args)
-    except argparse.ArgumentError:
-        raise ValueError(f"--preset needs a name: one of {sorted(presets.PRESETS)}") from None
+    except argparse.ArgumentError as err:
+        if err.argument_name == "--preset":
+            raise ValueError(f"--preset needs a name: one of {sorted(presets.PRESETS)}") from None
+        raise ValueError(f"{err.argument_name} needs a file: a run's config.json") from None
+    if known.preset and known.config:
+        raise ValueError("--config and --preset exclude each other: each gives the whole config")
     name = known.preset or "default"
     base = presets.preset(name)
+    if known.config:  # a new run from a saved config.json; flags override it
+        base, name = _saved_config(known.config), known.config
     resumed = _resumed_config(rest)
     if resumed is not None:  # --resume continues the run's own config; flags must agree
-        if known.preset:
-            raise ValueError("--resume continues the run's own config: --preset does not apply")
+        if known.preset or known.config:
+            which = "--preset" if known.preset else "--config"
+            raise ValueError(f"--resume continues the run's own config: {which} does not apply")
         base, name = resumed, "of the run"
     description = (
         f"Train by self-play (preset {name}; --preset default or paper, see "
         "jaxswarm.training.presets). "
-        "Writes config.json, sessions.jsonl, metrics.jsonl, curves.png, final.json and "
-        "checkpoints/ to --out; --overwrite replaces a run there (those files only); --coordinator "
-        "HOST:PORT --num-processes N --process-id I run it as one of N processes."
+        "Writes run.json, config.json, sessions.jsonl, metrics.jsonl, tensorboard/, curves.png, "
+        "final.json and checkpoints/ to --out. --config FILE starts from a saved config.json "
+        "(flags override it); --resume --out DIR continues DIR's run (a larger "
+        "--total-env-steps extends it); --overwrite replaces a run there (those files only); "
+        "--track logs to Weights & Biases too; --coordinator HOST:PORT --num-processes N "
+        "--process-id I run it as one of N processes."
     )
     return tyro.cli(
         type(base), default=base, args=rest, prog="jaxswarm train", description=description
     )
+
+
+def _saved_config(path: str):
+    """The TrainConfig of a config.json (`--config FILE`, or a run directory holding one), as
+    a new run: `resume` off."""
+    from jaxswarm.runs.rundir import CONFIG, read_json
+    from jaxswarm.training.config import config_from_dict
+
+    file = os.path.join(path, CONFIG) if os.path.isdir(path) else path
+    data = read_json(file)
+    if not isinstance(data, dict):
+        raise ValueError(f"{file} holds no config (a JSON object)")
+    try:
+        return dataclasses.replace(config_from_dict(data), resume=False)
+    except ValueError as err:
+        raise ValueError(f"{file}: {err}") from None
 
 
 def _resumed_config(args: list[str]):
@@ -177,12 +204,13 @@ def parse_train_command(args: list[str]):
     """(config, overwrite, (coordinator, num_processes, process_id)) of `jaxswarm train ARGS`.
 
     How to start, not part of the run's config: `--overwrite` replaces a run in `--out`
-    (`jaxswarm.run`'s `overwrite`); `--coordinator HOST:PORT --num-processes N --process-id I`
-    make this process one of the N of a run over several hosts (docs/design.md, "Several
-    devices").
+    (`jaxswarm.run`'s `overwrite`); `--track` logs to Weights & Biases too;
+    `--coordinator HOST:PORT --num-processes N --process-id I` make this process one of the N
+    of a run over several hosts (docs/design.md, "Several devices").
     """
     parser = argparse.ArgumentParser(add_help=False, allow_abbrev=False, exit_on_error=False)
     parser.add_argument("--overwrite", action="store_true")
+    parser.add_argument("--track", action="store_true")
     parser.add_argument("--coordinator")
     parser.add_argument("--num-processes", type=int)
     parser.add_argument("--process-id", type=int)
@@ -191,7 +219,7 @@ def parse_train_command(args: list[str]):
     except argparse.ArgumentError as err:
         raise ValueError(str(err)) from None
     processes = (known.coordinator, known.num_processes, known.process_id)
-    return parse_train_args(rest), known.overwrite, processes
+    return parse_train_args(rest), known, processes
 
 
 def parse_render_args(args: list[str]) -> RenderConfig:
@@ -282,11 +310,36 @@ def usage_error(panel: str) -> str:
     return message
 
 
+SUMMARIES = {
+    "train": "train by self-play into a run directory (--algo NAME --help: its options)",
+    "tournament": "play runs and shipped policies against each other and the references",
+    "render": "play one engagement and draw it (an animation and a snapshot grid)",
+    "export": "write a run's output policy, config and final evaluation to one small file",
+}
+
+
+def usage() -> str:
+    lines = ["usage: jaxswarm COMMAND [--help] [options]", "", "commands:"]
+    lines += [f"  {name:<11} {SUMMARIES[name]}" for name in COMMANDS]
+    lines += [
+        "",
+        "  --version   the installed version",
+        "",
+        "jaxswarm COMMAND --help for its options.",
+    ]
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if not argv or argv[0] in ("-h", "--help"):
-        print("usage: jaxswarm {" + ",".join(COMMANDS) + "} [--help] [options]")
+        print(usage(), file=sys.stdout if argv else sys.stderr)
         return 0 if argv else 2
+    if argv[0] == "--version":
+        from jaxswarm import __version__
+
+        print(f"jaxswarm {__version__}")
+        return 0
     name, rest = argv[0], argv[1:]
     if name not in COMMANDS:
         print(

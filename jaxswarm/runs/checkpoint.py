@@ -16,6 +16,7 @@ save was interrupted) is passed over for the newest intact one, with a note on s
 
 from __future__ import annotations
 
+import logging
 import os
 import sys
 from typing import Any
@@ -60,6 +61,17 @@ def _abstract(tree: Any) -> Any:
         s.shape, s.dtype, sharding=x.sharding if isinstance(x, jax.Array) else None
     )
     return jax.tree.map(place, jax.eval_shape(_to_saveable, tree), tree)
+
+
+def _not_wait_advice(record: logging.LogRecord) -> bool:
+    """False for orbax's warning that waiting for the previous save took long: the runner
+    waits for every save on purpose (the next chunk updates the state in place), so the
+    advice to checkpoint less often does not apply, and it would land inside the progress
+    bar."""
+    return not str(record.msg).startswith("Waiting for previous save")
+
+
+logging.getLogger("absl").addFilter(_not_wait_advice)
 
 
 class Checkpointer:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import time
 from collections.abc import Callable
 
 import jax
@@ -17,7 +18,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from jaxswarm.evaluation.evaluate import make_evaluate
-from jaxswarm.training import opponents, selection, sharding
+from jaxswarm.training import opponents, progress, selection, sharding
 from jaxswarm.training.config import TrainConfig
 from jaxswarm.training.train import Trainer, TrainState, make_train
 
@@ -53,7 +54,7 @@ class Programs:
     something else still reads, such as a checkpoint being written); place(run state) puts a
     restored state onto the devices; finite(algo state) -> bool per seed; evaluate, final,
     keep and reselect (`jaxswarm.training.selection`); output(run state) -> the output
-    policy's params.
+    policy's params. `compile_chunk` compiles `chunk` before its first call.
     """
 
     def __init__(self, trainer: Trainer, mesh: jax.sharding.Mesh | None = None):
@@ -61,7 +62,7 @@ class Programs:
         how = config.select.score
         ev = lambda n: make_evaluate(trainer.env, trainer.params, algo.policy, n)
         evaluate, final = ev(config.select.eval_episodes), ev(config.select.final_eval_episodes)
-        init, chunk = make_init(trainer), jax.vmap(trainer.chunk)
+        init, chunk = make_init(trainer), seeds_chunk(trainer)
         self.place = lambda state: state
         if mesh is None:
             self.init, self.chunk = jax.jit(init), jax.jit(chunk, donate_argnums=0)
@@ -103,6 +104,33 @@ class Programs:
             self.output = lambda state: jax.vmap(trainer.policy)(state.train)
         else:
             self.output = lambda state: jax.vmap(selection.best)(state.candidates)
+
+    def compile_chunk(self, train: TrainState) -> float:
+        """Compiles `chunk` for `train`'s shapes and placement ahead of its first call, so that
+        compilation is not timed as training; returns its seconds (0 once compiled)."""
+        if not hasattr(self.chunk, "lower"):  # compiled already (or a caller's own function)
+            return 0.0
+        t0 = time.perf_counter()
+        self.chunk = self.chunk.lower(train).compile()
+        return time.perf_counter() - t0
+
+
+def seeds_chunk(trainer: Trainer) -> Callable:
+    """`trainer.chunk` over seeds (the leading axis), reporting the env steps after each
+    iteration (`jaxswarm.training.progress`): the seeds' iterations are vmapped inside one
+    scan, so the report reads every seed's counter where it lies, with no traffic between
+    devices (a report inside the vmap would slice out each seed)."""
+
+    def iteration(ts: TrainState, _):
+        ts, metrics = jax.vmap(trainer.iteration, in_axes=(0, None))(ts, None)
+        progress.report(ts.env_steps)
+        return ts, metrics
+
+    def chunk(ts: TrainState):
+        ts, metrics = jax.lax.scan(iteration, ts, None, trainer.config.iterations_per_chunk)
+        return ts, jax.vmap(trainer.chunk_metrics, in_axes=(0, 1))(ts, metrics)
+
+    return chunk
 
 
 def all_finite(tree) -> jax.Array:

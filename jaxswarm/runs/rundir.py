@@ -10,6 +10,8 @@
       checkpoints/     orbax checkpoints (`jaxswarm.runs.checkpoint`): the whole run state and
                        the output policy, each with a record of its files' digests and the
                        run's identity
+      tensorboard/     TensorBoard event files, a run per seed (`jaxswarm.runs.tracking`)
+      wandb/           Weights & Biases' files of an offline run (`--track` only)
       run.lock         held by the process writing the run, while it runs
 
 Every file is written atomically (a temporary file renamed into place) or appended line by
@@ -42,7 +44,7 @@ from typing import Any
 
 from jaxswarm.training.config import TrainConfig, config_from_dict, config_to_dict
 
-MARKER, CONFIG, SESSIONS, METRICS, CURVES, FINAL, CHECKPOINTS = (
+MARKER, CONFIG, SESSIONS, METRICS, CURVES, FINAL, CHECKPOINTS, TENSORBOARD, WANDB = (
     "run.json",
     "config.json",
     "sessions.jsonl",
@@ -50,12 +52,14 @@ MARKER, CONFIG, SESSIONS, METRICS, CURVES, FINAL, CHECKPOINTS = (
     "curves.png",
     "final.json",
     "checkpoints/",
+    "tensorboard/",
+    "wandb/",  # with --track only
 )
-FILES = (MARKER, CONFIG, SESSIONS, METRICS, CURVES, FINAL, CHECKPOINTS)
+FILES = (MARKER, CONFIG, SESSIONS, METRICS, CURVES, FINAL, CHECKPOINTS, TENSORBOARD, WANDB)
 LOCK = "run.lock"
 # what a run's identity compares, besides its run id: the config but for where the run lives,
 # how a session starts it and on how many devices (a moved run resumes, on any devices)
-NOT_IDENTITY = ("out", "resume", "devices")
+NOT_IDENTITY = ("out", "resume", "devices", "total_env_steps")  # a run may be extended
 PACKAGES = ("jax", "jaxlib", "flax", "optax", "chex", "distrax", "flashbax", "orbax-checkpoint")
 
 
@@ -298,6 +302,11 @@ class RunDir:
     def write_final(self, final: dict[str, Any]) -> None:
         write_json(self.file(FINAL), final)
 
+    def discard_final(self) -> None:
+        """Deletes final.json: a run extended past its end has none until it ends again."""
+        with contextlib.suppress(FileNotFoundError):
+            os.remove(self.file(FINAL))
+
     # ------------------------------------------------------------------ sessions.jsonl
     def append_session(self, start_chunk: int) -> None:
         """Appends this session's `session_record`."""
@@ -351,14 +360,17 @@ class RunDir:
 
     def check_resumes(self, config: TrainConfig) -> None:
         """ValueError naming every field in which `config` differs from the run here, but for
-        where the run lives and on how many devices (a moved run directory resumes, on any
-        devices); FileNotFoundError when there is no run."""
+        where the run lives, on how many devices (a moved run directory resumes, on any
+        devices) and a larger `total_env_steps` (a run may be extended, not shortened);
+        FileNotFoundError when there is no run."""
         if not self.is_run():
             raise FileNotFoundError(f"--resume: no run in {self.path} (config.json missing)")
         previous = json.loads(json.dumps(config_to_dict(self.read_config())))  # counts rounded
         previous.pop("resume")
         given = config_to_dict(config)
         given.pop("resume")
+        if given["total_env_steps"] >= previous["total_env_steps"]:
+            given["total_env_steps"] = previous["total_env_steps"]  # extended
         diff = differences(previous, json.loads(json.dumps(given)), skip=("out", "devices"))
         if diff:
             raise ValueError(

@@ -20,6 +20,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import os
+import sys
 import time
 from collections.abc import Callable
 from typing import Any
@@ -31,8 +32,10 @@ from jaxswarm.algos.base import CRITIC_LOSS
 from jaxswarm.runs.checkpoint import Checkpointer
 from jaxswarm.runs.programs import Programs, RunState, compiled, program_key
 from jaxswarm.runs.rundir import FILES, RunDir
+from jaxswarm.runs.tracking import Tracking, require_wandb
 from jaxswarm.training import sharding
 from jaxswarm.training.config import EVAL_STREAM, FINAL_STREAM, RESELECT_STREAM, TrainConfig
+from jaxswarm.training.progress import listening
 
 
 def _stream_keys(config: TrainConfig, offset: int) -> jax.Array:
@@ -74,10 +77,13 @@ def _non_finite(config: TrainConfig, metrics: dict, params_finite: np.ndarray) -
     return None
 
 
-def run(config: TrainConfig, progress: bool = True, overwrite: bool = False) -> RunResult:
+def run(
+    config: TrainConfig, progress: bool = True, overwrite: bool = False, track: bool = False
+) -> RunResult:
     """Runs (or with `config.resume`, continues) the training run of `config` in `config.out`
     and returns its result; `progress` shows a progress bar and a summary on the terminal;
-    `overwrite` deletes the run in `out` first (its `FILES`, nothing else there).
+    `overwrite` deletes the run in `out` first (its `FILES`, nothing else there); `track` logs
+    the metrics to Weights & Biases too (TensorBoard always: `jaxswarm.runs.tracking`).
     A later run in the same process whose config differs only in `out`, `resume`, `seed` or
     `checkpoint_every` reuses the compiled programs instead of tracing and compiling again.
 
@@ -96,6 +102,8 @@ def run(config: TrainConfig, progress: bool = True, overwrite: bool = False) -> 
         raise ValueError(
             "overwrite and resume exclude each other: one replaces the run, one continues it"
         )
+    if track:
+        require_wandb()
     trainer, programs = compiled(program_key(config))  # builds; compiles at first call
     run_dir = RunDir(config.out)
     if sharding.is_writer() and not config.resume:
@@ -103,10 +111,13 @@ def run(config: TrainConfig, progress: bool = True, overwrite: bool = False) -> 
     with run_dir.lock() if sharding.is_writer() else contextlib.nullcontext():
         open_run_dir(run_dir, config, overwrite)
         progress = progress and sharding.is_writer()
+        if progress:
+            print(_header(config), flush=True)
+            print("compiling the training program...", flush=True)
         seeds = np.arange(config.seed, config.seed + config.num_seeds)
         state = programs.init(jax.vmap(jax.random.key)(seeds))
         ckpt = run_dir.checkpointer(keep=2, config=config)
-        start = 0
+        start, trackers = 0, None
         try:
             if config.resume and ckpt.latest_step() is not None:
                 start, state = ckpt.restore(state)
@@ -115,11 +126,15 @@ def run(config: TrainConfig, progress: bool = True, overwrite: bool = False) -> 
                     ckpt.drop_after(start)  # damaged ones passed over
             if sharding.is_writer():
                 run_dir.keep_metrics(start)
+                if start < config.num_chunks:  # a run extended past its end
+                    run_dir.discard_final()
                 run_dir.append_session(start)
+                trackers = Tracking(run_dir.path, config, start, track, run_dir.run_id())
+            seconds = programs.compile_chunk(state.train)
             if progress:
-                print(_header(config, state, start))
+                print(_compiled(state, start, seconds), flush=True)
             state, reselected, seconds = _loop(
-                run_dir, config, programs, ckpt, state, start, progress
+                run_dir, config, programs, ckpt, state, start, progress, trackers
             )
             ckpt.wait()
             final = _finish(run_dir, config, trainer, programs, state, reselected, seconds)
@@ -128,6 +143,8 @@ def run(config: TrainConfig, progress: bool = True, overwrite: bool = False) -> 
             raise RunInterrupted(config, run_dir.chunks_done(), ckpt.latest_step()) from None
         finally:
             ckpt.close()
+            if trackers is not None:
+                trackers.close()
         if sharding.is_writer():
             run_dir.plot_curves()
     if progress:
@@ -154,6 +171,7 @@ def _loop(
     state: RunState,
     start: int,
     progress: bool,
+    trackers: Tracking | None,
 ):
     """The chunks after `start`: train, evaluate, select, record, checkpoint. Returns the
     state, the re-selection's (scores, win rates) if it ran here, and the loop's seconds."""
@@ -166,16 +184,19 @@ def _loop(
         unit="step",
         unit_scale=True,
         dynamic_ncols=True,
+        mininterval=0.2 if sys.stderr.isatty() else 10,  # a log file: a line per 10 s
         desc="env steps",
         disable=not progress,
     )
+    to_bar = lambda env_steps: bar.update(max(env_steps * seeds - bar.n, 0))
     try:  # closed however the loop ends, so that an error's line starts a line of its own
-        return _chunks(run_dir, config, programs, ckpt, state, start, bar)
+        with listening(to_bar):  # each iteration's env steps, from inside the chunk
+            return _chunks(run_dir, config, programs, ckpt, state, start, bar, trackers)
     finally:
         bar.close()
 
 
-def _chunks(run_dir, config, programs: Programs, ckpt: Checkpointer, state, start: int, bar):
+def _chunks(run_dir, config, programs: Programs, ckpt, state, start: int, bar, trackers):
     """`_loop`'s chunks, showing progress on `bar`."""
     seeds, steps = config.num_seeds, config.steps_per_chunk
     eval_key = jax.random.key(config.seed + EVAL_STREAM)
@@ -199,7 +220,9 @@ def _chunks(run_dir, config, programs: Programs, ckpt: Checkpointer, state, star
         ev = sharding.to_host(ev)
         best = sharding.to_host(state.candidates.chunk[:, 0]) if config.select.candidates else None
         if sharding.is_writer():
-            run_dir.append_metrics(_records(config, c + 1, t_chunk, metrics, ev, best))
+            records = _records(config, c + 1, t_chunk, metrics, ev, best)
+            run_dir.append_metrics(records)
+            trackers.log(records)
         diverged = _non_finite(config, metrics, sharding.to_host(programs.finite(train.algo)))
         if diverged:  # no checkpoint of this state: the last one written stays the latest
             ckpt.wait()
@@ -210,7 +233,7 @@ def _chunks(run_dir, config, programs: Programs, ckpt: Checkpointer, state, star
         if (c + 1) % config.checkpoint_every == 0 or c + 1 == config.num_chunks:
             ckpt.save(c + 1, state, programs.output(state))
             ckpt.wait()  # written before the next chunk, which then updates it in place
-        bar.update(steps * seeds)
+        bar.update((c + 1) * steps * seeds - bar.n)
         bar.set_postfix(
             win_pursuit=f"{float(np.mean(ev['pursuit']['win_rate'])):.2f}",
             win_random=f"{float(np.mean(ev['random']['win_rate'])):.2f}",
@@ -279,9 +302,9 @@ def open_run_dir(run_dir: RunDir, config: TrainConfig, overwrite: bool = False) 
 def _records(config, chunk: int, seconds: float, metrics, ev, best) -> list[dict]:
     """One metrics.jsonl record per seed for this chunk (`best`: each seed's best-scored
     candidate's chunk, or None without candidates)."""
-    records = []
+    records, now = [], time.strftime("%Y-%m-%dT%H:%M:%S%z")
     for i, seed in enumerate(range(config.seed, config.seed + config.num_seeds)):
-        record = {"chunk": chunk, "seed": seed, "train_seconds": seconds}
+        record = {"chunk": chunk, "seed": seed, "time": now, "train_seconds": seconds}
         record.update(_jsonable(_seed_slice(metrics, i)))
         for name, res in _jsonable(_seed_slice(ev, i)).items():
             record.update({f"eval_{name}_{k}": v for k, v in res.items()})
@@ -301,16 +324,21 @@ def _seed_slice(tree, i: int) -> dict:
     return {k: _seed_slice(v, i) if isinstance(v, dict) else v[i] for k, v in tree.items()}
 
 
-def _header(config: TrainConfig, state: RunState, start: int) -> str:
+def _header(config: TrainConfig) -> str:
+    return (
+        f"jaxswarm train: {config.algo}, {config.num_seeds} seed(s), "
+        f"{config.total_env_steps:,} env steps in {config.num_chunks} chunks of "
+        f"{config.steps_per_chunk:,} ({config.collect.num_envs} envs); out {config.out}"
+    )
+
+
+def _compiled(state: RunState, start: int, seconds: float) -> str:
     from jaxswarm.training.replay import buffer_bytes
 
     mib = buffer_bytes(state.train.buffer) / 2**20
     replay = f"replay {mib:.0f} MiB" if mib else "on policy, no replay"
-    return (
-        f"jaxswarm train: {config.algo}, {config.num_seeds} seed(s), {config.num_chunks} chunks "
-        f"of {config.steps_per_chunk} env steps x {config.collect.num_envs} envs; {replay}; "
-        f"out {config.out}" + (f"; resuming after chunk {start}" if start else "")
-    )
+    done = f" in {seconds:.0f} s" if seconds else " (already)"
+    return f"compiled{done}; {replay}" + (f"; resuming after chunk {start}" if start else "")
 
 
 def _summary(config: TrainConfig, final: dict) -> str:
@@ -327,5 +355,6 @@ def _summary(config: TrainConfig, final: dict) -> str:
             lines.append(
                 "  the last chunk's policy instead: " + ", ".join(f"{r:.3f}" for r in last)
             )
-    lines.append(f"run directory: {config.out} ({', '.join(FILES)})")
+    there = [name for name in FILES if os.path.exists(os.path.join(config.out, name))]
+    lines.append(f"run directory: {config.out} ({', '.join(there)})")
     return "\n".join(lines)

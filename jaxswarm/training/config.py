@@ -246,7 +246,7 @@ class TrainConfig:
     """
 
     algo: str = "smfmarl"
-    total_env_steps: int = 400_000
+    total_env_steps: int = 4_000_000
     chunk_env_steps: int = 50_000
     checkpoint_every: int = 5
     seed: int = 0

@@ -60,7 +60,9 @@ class TrainState:
 
 class Trainer(NamedTuple):
     """init(key) -> TrainState; chunk(state) -> (state, metrics); train(key) -> (state, metrics
-    of every chunk); `params` are the env params evaluation plays (the formation start)."""
+    of every chunk); `params` are the env params evaluation plays (the formation start).
+    A chunk is `iterations_per_chunk` of iteration(state, None) -> (state, its metrics), then
+    chunk_metrics(state, the iterations' metrics stacked) -> its metrics."""
 
     config: TrainConfig
     env: PursuitEvasion
@@ -70,6 +72,8 @@ class Trainer(NamedTuple):
     init: Callable[[chex.PRNGKey], TrainState]
     chunk: Callable[[TrainState], tuple[TrainState, dict[str, chex.Array]]]
     train: Callable[[chex.PRNGKey], tuple[TrainState, dict[str, chex.Array]]]
+    iteration: Callable[[TrainState, None], tuple[TrainState, dict[str, chex.Array]]]
+    chunk_metrics: Callable[[TrainState, dict[str, chex.Array]], dict[str, chex.Array]]
 
     def policy(self, state: TrainState) -> Any:
         """The learner's current policy params."""
@@ -330,11 +334,14 @@ def make_train(
         )
         return ts, dict(metrics, **stats, learning=ready.astype(jnp.float32))
 
+    def chunk_metrics(ts: TrainState, metrics: dict[str, chex.Array]) -> dict[str, chex.Array]:
+        return dict(summarise(metrics), env_steps=ts.env_steps, updates=ts.updates)
+
     def chunk(ts: TrainState) -> tuple[TrainState, dict[str, chex.Array]]:
         ts, metrics = jax.lax.scan(iteration, ts, None, config.iterations_per_chunk)
-        return ts, dict(summarise(metrics), env_steps=ts.env_steps, updates=ts.updates)
+        return ts, chunk_metrics(ts, metrics)
 
     def train(key: chex.PRNGKey):
         return jax.lax.scan(lambda s, _: chunk(s), init(key), None, config.num_chunks)
 
-    return Trainer(config, env, params, algo, replay, init, chunk, train)
+    return Trainer(config, env, params, algo, replay, init, chunk, train, iteration, chunk_metrics)

@@ -37,7 +37,8 @@ def placement(config) -> tuple[dict, object, object]:
 
     _, programs = compiled(program_key(config))
     state = programs.init(jax.vmap(jax.random.key)(np.arange(config.num_seeds))).train
-    chunk = programs.chunk.lower(state).compile()
+    programs.compile_chunk(state)
+    chunk = programs.chunk
     text = chunk.as_text()
     return (
         {

@@ -51,7 +51,9 @@ def raw(x):
 
 def untimed_records(out):
     """metrics.jsonl without the chunks' wall times: what the same run must reproduce."""
-    return [{k: v for k, v in r.items() if k != "train_seconds"} for r in records_of(out)]
+    return [
+        {k: v for k, v in r.items() if k not in ("time", "train_seconds")} for r in records_of(out)
+    ]
 
 
 def test_a_run_writes_its_files_as_it_goes(result):
@@ -191,7 +193,8 @@ def test_a_run_killed_three_times_resumes_to_the_uninterrupted_result(result, tm
     saved = sorted(os.listdir(out / "checkpoints"))
     assert saved == ["3", "4.orbax-checkpoint-tmp"], saved  # 4 was cut off mid-write
     stdout = killed_train(out, "final")
-    assert stdout.splitlines()[0].endswith("resuming after chunk 3")  # not the cut-off 4
+    (resuming,) = [line for line in stdout.splitlines() if "resuming" in line]
+    assert resuming.endswith("resuming after chunk 3")  # not the cut-off 4
     assert sorted(os.listdir(out / "checkpoints")) == ["3", "4"]
     assert not (out / "final.json").exists()
 
