@@ -15,6 +15,7 @@ import os
 import re
 import sys
 import time
+from typing import Literal
 
 import tyro
 
@@ -26,33 +27,45 @@ WINNERS = {0: "red", 1: "blue", -1: "draw", -2: "not over"}
 
 @dataclasses.dataclass(frozen=True)
 class RenderConfig:
-    """Play one engagement between two reference policies and render it."""
+    """Play one engagement and draw it: an animation and a snapshot grid. Each camp's policy is
+    a reference policy, a training run or a shipped or exported policy; with a trained one
+    the game (team size, observation, episode length) is the one it was trained on."""
 
     red: str = "pursuit"
-    """Red camp's policy: random, pursuit or evade."""
+    """red's policy: random, pursuit or evade, a run directory, zoo:NAME (a shipped policy,
+    `jaxswarm.runs.zoo.shipped()`) or a policy file (.npz, `jaxswarm export`)."""
     blue: str = "pursuit"
-    """Blue camp's policy: random, pursuit or evade."""
+    """blue's policy, as --red."""
     seed: int = 0
-    n_red: int = TEAM_SIZE
-    n_blue: int = TEAM_SIZE
-    n_obs: int = N_OBS
-    n_obs_allies: int = N_OBS_ALLIES
-    steps: int = EnvParams.max_steps
-    """Episode length (EnvParams.max_steps)."""
+    n_red: int = 0
+    """UAVs of red (0: the trained policies' team size; 15 with reference policies only)."""
+    n_blue: int = 0
+    """UAVs of blue (0: as --n-red)."""
+    n_obs: int = -1
+    """nearest enemies in an observation (-1: the trained policies'; 5 otherwise)."""
+    n_obs_allies: int = -1
+    """nearest allies in an observation (-1: the trained policies'; 4 otherwise)."""
+    steps: int = 0
+    """episode length (0: the trained policies' max_steps; EnvParams.max_steps otherwise)."""
     out: str = "runs/render"
-    """Directory for engagement.gif, snapshots.png and summary.json."""
+    """directory for engagement.mp4 (or .gif), snapshots.png and summary.json."""
     fps: int = 10
+    format: Literal["auto", "mp4", "gif"] = "auto"
+    """the animation's format: auto is MP4 where ffmpeg is found (matplotlib's
+    `animation.ffmpeg_path`), GIF otherwise."""
 
     def __post_init__(self):
         for side in ("red", "blue"):
             name = getattr(self, side)
-            if name not in REFERENCE_POLICIES:
+            if not _is_policy_source(name):
                 raise ValueError(
-                    f"--{side} {name!r} is not a policy; choose from {sorted(REFERENCE_POLICIES)}"
+                    f"--{side} {name!r} is not a policy: choose from {sorted(REFERENCE_POLICIES)}, "
+                    "a run directory, zoo:NAME or a .npz policy file"
                 )
         for fields, low in (
-            (("n_red", "n_blue", "steps", "fps"), 1),
-            (("n_obs", "n_obs_allies"), 0),
+            (("n_red", "n_blue", "steps"), 0),
+            (("fps",), 1),
+            (("n_obs", "n_obs_allies"), -1),
         ):
             for field in fields:
                 if getattr(self, field) < low:
@@ -60,53 +73,105 @@ class RenderConfig:
                     raise ValueError(f"--{flag} must be >= {low}, got {getattr(self, field)}")
 
 
+def _is_policy_source(name: str) -> bool:
+    from jaxswarm.runs import zoo
+
+    return name in REFERENCE_POLICIES or zoo.is_policy_file(name) or os.path.isdir(name)
+
+
+def render_game(cfg: RenderConfig):
+    """(env, env params, red's (policy, params), blue's) of an engagement: the trained
+    policies' game, where the flags left at 0 / -1 take it; ValueError where a flag asks
+    for another team size or observation than a trained policy's, or the two trained
+    policies play different games."""
+    from jaxswarm.analysis.tournament import load_game
+    from jaxswarm.env import PursuitEvasion, validate_params
+    from jaxswarm.evaluation.policies import get_policy
+    from jaxswarm.runs.load import load_policy
+
+    trained = tuple(name for name in (cfg.red, cfg.blue) if name not in REFERENCE_POLICIES)
+    if trained:
+        _, _, configs = load_game(trained)
+        game = configs[0].env
+        sizes = {"n_red": game.team_size, "n_blue": game.team_size}
+        sizes.update(n_obs=game.n_obs, n_obs_allies=game.n_obs_allies)
+        for field, value in sizes.items():
+            given = getattr(cfg, field)
+            if given not in (0, -1, value):
+                name = "team_size" if field in ("n_red", "n_blue") else field
+                raise ValueError(
+                    f"--{field.replace('_', '-')} {given}: {trained[0]} was trained with "
+                    f"env.{name} {value}"
+                )
+        steps = cfg.steps or game.max_steps
+    else:
+        n_red = cfg.n_red or TEAM_SIZE
+        sizes = {"n_red": n_red, "n_blue": cfg.n_blue or n_red}
+        sizes["n_obs"] = N_OBS if cfg.n_obs < 0 else cfg.n_obs
+        sizes["n_obs_allies"] = N_OBS_ALLIES if cfg.n_obs_allies < 0 else cfg.n_obs_allies
+        steps = cfg.steps or EnvParams.max_steps
+    env = PursuitEvasion(sizes["n_red"], sizes["n_blue"], sizes["n_obs"], sizes["n_obs_allies"])
+    if trained:
+        from jaxswarm.training.train import env_params
+
+        params = env_params(configs[0], env).replace(max_steps=steps)
+    else:
+        params = env.default_params.replace(max_steps=steps)
+    side = lambda name: (
+        (get_policy(name), None) if name in REFERENCE_POLICIES else load_policy(name)
+    )
+    return env, validate_params(params), side(cfg.red), side(cfg.blue)
+
+
 def render(cfg: RenderConfig) -> dict:
     """Plays and renders one episode; returns the summary it writes."""
     import jax
     import numpy as np
 
-    from jaxswarm.env import PursuitEvasion, validate_params
-    from jaxswarm.env.render import save_animation, save_snapshots
-    from jaxswarm.evaluation.policies import get_policy
+    from jaxswarm.env.render import animation_format, save_animation, save_snapshots
     from jaxswarm.evaluation.rollout import play_episode
     from jaxswarm.runs.rundir import write_json
 
-    env = PursuitEvasion(cfg.n_red, cfg.n_blue, cfg.n_obs, cfg.n_obs_allies)
-    params = validate_params(env.default_params.replace(max_steps=cfg.steps))
-    red, blue = (get_policy(cfg.red), None), (get_policy(cfg.blue), None)
+    env, params, red, blue = render_game(cfg)
+    suffix = animation_format(cfg.format)
     os.makedirs(cfg.out, exist_ok=True)
     t0 = time.perf_counter()
-    play = jax.jit(lambda key: play_episode(env, params, red, blue, key, cfg.steps))
+    play = jax.jit(lambda key: play_episode(env, params, red, blue, key, params.max_steps))
     traj = jax.device_get(play(jax.random.key(cfg.seed)))
     print(f"played {int(traj.length)} steps in {time.perf_counter() - t0:.1f} s (incl. compile)")
-    length = int(traj.length)
+    length, n_red = int(traj.length), env.n_red
     alive = np.asarray(traj.states.alive[length])
     summary = {
         "red": cfg.red,
         "blue": cfg.blue,
         "seed": cfg.seed,
+        "n_red": n_red,
+        "n_blue": env.n_blue,
         "steps": length,
         "winner": WINNERS[int(traj.winner)],
-        "red_alive": int(alive[: cfg.n_red].sum()),
-        "blue_alive": int(alive[cfg.n_red :].sum()),
-        "red_return": float(np.asarray(traj.reward)[:, : cfg.n_red].sum()),
-        "blue_return": float(np.asarray(traj.reward)[:, cfg.n_red :].sum()),
+        "red_alive": int(alive[:n_red].sum()),
+        "blue_alive": int(alive[n_red:].sum()),
+        "red_return": float(np.asarray(traj.reward)[:, :n_red].sum()),
+        "blue_return": float(np.asarray(traj.reward)[:, n_red:].sum()),
     }
     times = [t for t in range(0, 81, 10) if t <= length]
-    save_snapshots(os.path.join(cfg.out, "snapshots.png"), traj.states, params, cfg.n_red, times)
+    save_snapshots(os.path.join(cfg.out, "snapshots.png"), traj.states, params, n_red, times)
+    animation = f"engagement.{suffix}"
+    title = f"{cfg.red} (red) vs {cfg.blue} (blue)"
     frames = save_animation(
-        os.path.join(cfg.out, "engagement.gif"),
+        os.path.join(cfg.out, animation),
         traj.states,
         params,
-        cfg.n_red,
+        n_red,
         length=length,
         fps=cfg.fps,
+        title=title,
     )
     write_json(os.path.join(cfg.out, "summary.json"), summary)
     print(
-        f"{cfg.red} (red) vs {cfg.blue} (blue): winner {summary['winner']}, "
+        f"{title}: winner {summary['winner']}, "
         f"alive {summary['red_alive']} vs {summary['blue_alive']}; "
-        f"{frames} frames -> {cfg.out}/engagement.gif, snapshots.png, summary.json"
+        f"{frames} frames -> {cfg.out}/{animation}, snapshots.png, summary.json"
     )
     return summary
 

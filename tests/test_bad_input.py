@@ -201,11 +201,17 @@ CLI = [
     ("train --smfmarl.grad-clip -inf", E + "smfmarl.grad_clip must be finite, got -inf", 2),
     (
         "render --red kamikaze",
-        "jaxswarm render: error: --red 'kamikaze' is not a policy; choose from ['evade', "
-        "'pursuit', 'random']",
+        "jaxswarm render: error: --red 'kamikaze' is not a policy: choose from ['evade', "
+        "'pursuit', 'random'], a run directory, zoo:NAME or a .npz policy file",
         2,
     ),
-    ("render --n-red 0", "jaxswarm render: error: --n-red must be >= 1, got 0", 2),
+    ("render --n-red -1", "jaxswarm render: error: --n-red must be >= 0, got -1", 2),
+    (
+        "render --red zoo:smfmarl-seed2 --n-red 5",
+        "jaxswarm render: error: --n-red 5: zoo:smfmarl-seed2 was trained with env.team_size 15",
+        2,
+    ),
+    ("render --blue missing.npz", "jaxswarm render: error: no policy file missing.npz", 2),
     (
         "tournament",
         "jaxswarm tournament: error: give at least one run directory",

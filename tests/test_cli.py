@@ -5,6 +5,8 @@ import os
 import subprocess
 import sys
 
+import pytest
+
 from jaxswarm.cli import main
 from tests.tiny import TINY_ARGS
 
@@ -59,3 +61,48 @@ def test_load_policy_of_a_missing_run_is_a_clear_error(tmp_path):
 
     with pytest.raises(FileNotFoundError, match="not a training run"):
         jaxswarm.load_policy(str(tmp_path / "nothing"))
+
+
+def test_render_plays_a_shipped_policy_in_its_own_game(tmp_path):
+    out = tmp_path / "zoo"
+    args = ["--red", "zoo:smfmarl-seed2", "--blue", "random", "--steps", "8", "--format", "gif"]
+    assert main(["render", *args, "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert (summary["n_red"], summary["n_blue"], summary["red"]) == (15, 15, "zoo:smfmarl-seed2")
+    assert summary["steps"] <= 8 and (out / "engagement.gif").stat().st_size > 1000
+
+
+def test_render_writes_mp4_where_ffmpeg_is_found(tmp_path, monkeypatch):
+    import matplotlib
+    from matplotlib.animation import FFMpegWriter
+
+    try:  # ffmpeg on PATH, or the binary of the imageio-ffmpeg package
+        import imageio_ffmpeg
+
+        monkeypatch.setitem(
+            matplotlib.rcParams, "animation.ffmpeg_path", imageio_ffmpeg.get_ffmpeg_exe()
+        )
+    except ImportError:
+        pass
+    if not FFMpegWriter.isAvailable():
+        pytest.skip("no ffmpeg here")
+    out = tmp_path / "mp4"
+    assert main(["render", "--n-red", "2", "--steps", "6", "--out", str(out)]) == 0
+    data = (out / "engagement.mp4").read_bytes()
+    assert data[4:8] == b"ftyp" and len(data) > 1000  # an MP4 container
+    assert not (out / "engagement.gif").exists()
+
+
+def test_mp4_without_ffmpeg_is_one_line_and_auto_falls_back_to_gif(tmp_path, monkeypatch, capsys):
+    from matplotlib.animation import FFMpegWriter
+
+    monkeypatch.setattr(FFMpegWriter, "isAvailable", classmethod(lambda cls: False))
+    out = tmp_path / "none"
+    assert main(["render", "--format", "mp4", "--out", str(out)]) == 2
+    assert capsys.readouterr().err.splitlines() == [
+        "jaxswarm render: error: --format mp4 needs ffmpeg (on PATH, or matplotlib's "
+        "animation.ffmpeg_path); --format gif needs nothing"
+    ]
+    assert not out.exists()
+    assert main(["render", "--n-red", "2", "--steps", "4", "--out", str(out)]) == 0
+    assert (out / "engagement.gif").exists()

@@ -154,6 +154,23 @@ def save_snapshots(
     plt.close(fig)
 
 
+def animation_format(wanted: str = "auto") -> str:
+    """ "mp4" or "gif" for `wanted` ("auto": MP4 where matplotlib finds ffmpeg, its
+    `animation.ffmpeg_path`, else GIF); ValueError for MP4 without ffmpeg."""
+    from matplotlib.animation import FFMpegWriter
+
+    if wanted == "gif":
+        return "gif"
+    if FFMpegWriter.isAvailable():
+        return "mp4"
+    if wanted == "mp4":
+        raise ValueError(
+            "--format mp4 needs ffmpeg (on PATH, or matplotlib's animation.ffmpeg_path); "
+            "--format gif needs nothing"
+        )
+    return "gif"
+
+
 def save_animation(
     path: str,
     states: EnvState,
@@ -164,9 +181,12 @@ def save_animation(
     fps: int = 10,
     every: int = 1,
     dpi: int = 80,
+    title: str | None = None,
 ) -> int:
-    """Writes a stacked trajectory (EnvState with a leading time axis) as a GIF of every
-    `every`-th step (the last one always shown), 6 x 6 inches at `dpi`.
+    """Writes a stacked trajectory (EnvState with a leading time axis) as an animation of every
+    `every`-th step (the last one always shown), 6 x 6 inches at `dpi`: MP4 (H.264, through
+    ffmpeg) for a path ending in .mp4, GIF otherwise. Each frame's title is `title`, if
+    given, above the step and the UAVs alive.
 
     Returns:
         The number of frames written.
@@ -180,15 +200,41 @@ def save_animation(
     pos = np.asarray(states.pos)
     steps = pos.shape[0] if length is None else min(pos.shape[0], length + 1)
     frames = sorted(set(range(0, steps, max(every, 1))) | {steps - 1})
+    alive = np.asarray(states.alive)
     fig, ax = plt.subplots(figsize=(6, 6), dpi=dpi)
     images = []
     for t in frames:  # one draw a frame; the axes are kept and only the last frame's artists go
         for artist in [*ax.patches, *ax.lines]:
             artist.remove()
-        draw_state(ax, states, params, n_red, t=t, trails=pos[max(0, t - 20) : t + 1])
+        status = f"t = {t}   red {alive[t, :n_red].sum()}   blue {alive[t, n_red:].sum()}"
+        frame_title = f"{title}\n{status}" if title else None
+        draw_state(
+            ax, states, params, n_red, t=t, trails=pos[max(0, t - 20) : t + 1], title=frame_title
+        )
         fig.canvas.draw()
-        images.append(Image.fromarray(np.asarray(fig.canvas.buffer_rgba())).convert("RGB"))
+        images.append(np.asarray(fig.canvas.buffer_rgba())[..., :3].copy())
     plt.close(fig)
-    duration = round(1000 / fps)
-    images[0].save(path, save_all=True, append_images=images[1:], duration=duration, loop=0)
+    if path.endswith(".mp4"):
+        _write_mp4(path, images, fps)
+    else:
+        gif = [Image.fromarray(image) for image in images]
+        gif[0].save(path, save_all=True, append_images=gif[1:], duration=round(1000 / fps), loop=0)
     return len(frames)
+
+
+def _write_mp4(path: str, images: list[np.ndarray], fps: int) -> None:
+    """RGB frames to an H.264 MP4 through matplotlib's ffmpeg writer."""
+    import matplotlib.pyplot as plt
+    from matplotlib.animation import FFMpegWriter
+
+    height, width, _ = images[0].shape
+    fig = plt.figure(figsize=(width / 100, height / 100), dpi=100)
+    ax = fig.add_axes((0, 0, 1, 1))
+    ax.set_axis_off()
+    shown = ax.imshow(images[0])
+    writer = FFMpegWriter(fps=fps, codec="libx264", extra_args=["-pix_fmt", "yuv420p"])
+    with writer.saving(fig, path, dpi=100):
+        for image in images:
+            shown.set_data(image)
+            writer.grab_frame()
+    plt.close(fig)

@@ -18,16 +18,24 @@ from jaxswarm.interop.jaxmarl_env import agent_names
 class PettingZooParallelEnv(ParallelEnv):
     """Parallel PettingZoo env. Agents leave `agents` when caught, out of the arena, or when the
     episode ends (terminated or truncated); actions of absent agents are ignored.
+    `render_mode="rgb_array"`: `render()` returns the current state drawn as
+    `jaxswarm.env.render` draws it, uint8[480, 480, 3].
     """
 
-    metadata = {"name": "jaxswarm_pursuit_evasion_v0", "render_modes": []}
+    metadata = {"name": "jaxswarm_pursuit_evasion_v0", "render_modes": ["rgb_array"]}
 
     def __init__(
         self,
         env: PursuitEvasion | None = None,
         params: EnvParams | None = None,
         seed: int = 0,
+        render_mode: str | None = None,
     ):
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(
+                f"render_mode {render_mode!r} is not one of {self.metadata['render_modes']}"
+            )
+        self.render_mode = render_mode
         self.env = PursuitEvasion() if env is None else env
         self.params = validate_params(self.env.default_params if params is None else params)
         self.possible_agents = agent_names(self.env)
@@ -84,3 +92,23 @@ class PettingZooParallelEnv(ParallelEnv):
         observations = self._obs_dict(obs, live)
         self.agents = [a for a in live if not (terminations[a] or truncations[a])]
         return observations, rewards, terminations, truncations, infos
+
+    def render(self) -> np.ndarray | None:
+        """The current state as an RGB image (render_mode "rgb_array"), else None."""
+        if self.render_mode is None:
+            return None
+        if self._state is None:
+            raise RuntimeError("call reset() before render()")
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        from jaxswarm.env.render import draw_state
+
+        fig, ax = plt.subplots(figsize=(6, 6), dpi=80)
+        draw_state(ax, jax.device_get(self._state), self.params, self.env.n_red)
+        fig.canvas.draw()
+        image = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
+        plt.close(fig)
+        return image

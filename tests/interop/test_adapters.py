@@ -70,3 +70,17 @@ def test_jaxmarl_dones_mark_the_dead():
     assert bool(dones["__all__"]) and bool(dones["blue_0"])
     assert int(state.t) == 0  # reset automatically
     assert set(obs) == set(env.agents)
+
+
+def test_pettingzoo_renders_rgb_arrays():
+    pytest.importorskip("pettingzoo")
+    from jaxswarm.interop import PettingZooParallelEnv
+
+    pz = PettingZooParallelEnv(PursuitEvasion(3, 3), render_mode="rgb_array")
+    pz.reset(seed=0)
+    image = pz.render()
+    assert image.shape == (480, 480, 3) and image.dtype == np.uint8
+    assert len(np.unique(image.reshape(-1, 3), axis=0)) > 3  # drawn UAVs, not a blank canvas
+    assert PettingZooParallelEnv(PursuitEvasion(1, 1)).render() is None
+    with pytest.raises(ValueError, match="render_mode 'human' is not one of"):
+        PettingZooParallelEnv(PursuitEvasion(1, 1), render_mode="human")
