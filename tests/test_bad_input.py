@@ -56,7 +56,7 @@ CLI = [
     ),
     (
         "train --num-processes two",
-        E + "argument --num-processes: invalid int value: 'two'",
+        E + "--num-processes: 'two' is not an integer",
         2,
     ),
     ("train --env.team-size 0", E + "env.team_size must be >= 1, got 0", 2),
@@ -96,8 +96,7 @@ CLI = [
     ),
     (
         "train --select.score best",
-        E + "invalid choice 'best' for argument '--select.score'. Expected one of "
-        "('min_win_rate', 'mean_win_rate').",
+        E + "--select.score: 'best' is not one of ['min_win_rate', 'mean_win_rate']",
         2,
     ),
     ("train --smfmarl.gamma 1.0", E + "smfmarl.gamma must be in [0, 1), got 1.0", 2),
@@ -117,34 +116,56 @@ CLI = [
         "collect.num_envs * rollout_len = 6400, got 10000",
         2,
     ),
-    ("train --coma.epsilon-end 1.0", E + "coma.epsilon_end must be in [0, 1), got 1.0", 2),
     (
-        "train --qmix.epsilon-start 0.01",
+        "train --algo coma --coma.epsilon-end 1.0",
+        E + "coma.epsilon_end must be in [0, 1), got 1.0",
+        2,
+    ),
+    (
+        "train --algo qmix --qmix.epsilon-start 0.01",
         E + "qmix.epsilon_start must be in [epsilon_end, 1], got 0.01",
         2,
     ),
-    ("train --mfq.temperature 0", E + "mfq.temperature must be > 0, got 0.0", 2),
+    ("train --algo mfq --mfq.temperature 0", E + "mfq.temperature must be > 0, got 0.0", 2),
     (
         "train --seed 1.5",
-        E + "--seed: invalid literal for int() with base 10: '1.5'",
+        E + "--seed: '1.5' is not an integer",
         2,
     ),
     (
         "train --replay.batchsize 64",
-        E + "Unrecognized options: --replay.batchsize, 64; did you mean --replay.batch-size?",
+        E + "unrecognized option --replay.batchsize; did you mean --replay.batch-size?",
         2,
     ),
     (
         "train --env.team-size",
-        E + "Missing value for argument '--env.team-size'. Expected 1 values.",
+        E + "--env.team-size needs a value (INT)",
         2,
     ),
     (
         "train --preset best",
-        E + "--preset 'best' is not a preset; choose from ['default', 'paper']",
+        E + "--preset: 'best' is not one of ['default', 'paper']",
         2,
     ),
-    ("train --preset", E + "--preset needs a name: one of ['default', 'paper']", 2),
+    ("train --preset", E + "--preset needs a value ({default,paper})", 2),
+    (
+        "train --mappo.num-epochs 4",
+        E + "--mappo.num-epochs is an option of --algo mappo; this run trains smfmarl",
+        2,
+    ),
+    ("train --seed 4e-1", E + "--seed: '4e-1' is not an integer", 2),
+    ("train --resume=yes", E + "--resume takes no value (--resume or its --no- form)", 2),
+    (
+        "train --config missing.json",
+        E + "--config missing.json: no such file (a run's config.json)",
+        2,
+    ),
+    (
+        "train --config RUN --preset paper",
+        E + "--config and --preset exclude each other: each gives the whole config",
+        2,
+    ),
+    ("export RUN stray", "jaxswarm export: error: unrecognized argument 'stray'", 2),
     (
         "train --resume --overwrite",
         E + "overwrite and resume exclude each other: one replaces the run, one continues it",
@@ -197,7 +218,7 @@ CLI = [
         2,
     ),
     ("train --env.reward-scale nan", E + "env.reward_scale must be finite, got nan", 2),
-    ("train --mfac.actor-lr inf", E + "mfac.actor_lr must be finite, got inf", 2),
+    ("train --algo mfac --mfac.actor-lr inf", E + "mfac.actor_lr must be finite, got inf", 2),
     ("train --smfmarl.grad-clip -inf", E + "smfmarl.grad_clip must be finite, got -inf", 2),
     (
         "render --red kamikaze",

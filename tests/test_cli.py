@@ -48,8 +48,8 @@ def test_a_bad_value_is_one_line_in_a_shell(tmp_path):
     proc = cli("train", *TINY_ARGS, "--out", str(out), "--select.score", "best")
     assert proc.returncode == 2
     assert proc.stderr.splitlines() == [
-        "jaxswarm train: error: invalid choice 'best' for argument '--select.score'. Expected "
-        "one of ('min_win_rate', 'mean_win_rate')."
+        "jaxswarm train: error: --select.score: 'best' is not one of ['min_win_rate', "
+        "'mean_win_rate']"
     ]
     assert not out.exists()
 

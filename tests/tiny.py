@@ -1,6 +1,6 @@
 """The tiny training config the trainer, runner and CLI tests share."""
 
-from jaxswarm.algos import MFACConfig, SMFMARLConfig
+from jaxswarm.algos import SMFMARLConfig
 from jaxswarm.training.config import (
     CollectConfig,
     EnvConfig,
@@ -21,7 +21,6 @@ TINY = TrainConfig(
     selfplay=SelfPlayConfig(interval=64, pool=2),
     select=SelectConfig(eval_episodes=2, final_eval_episodes=4, candidates=2),
     smfmarl=SMFMARLConfig(head_width=4, embed_dim=3, **NETS),
-    mfac=MFACConfig(**NETS),
 )
 
 # the same run as command-line flags (tests/test_cli.py)
@@ -34,5 +33,4 @@ TINY_ARGS = [
     "--select.eval-episodes", "2", "--select.final-eval-episodes", "4", "--select.candidates", "2",
     "--smfmarl.head-width", "4", "--smfmarl.embed-dim", "3",
     "--smfmarl.actor-hidden", "8", "--smfmarl.critic-hidden", "8",
-    "--mfac.actor-hidden", "8", "--mfac.critic-hidden", "8",
 ]  # fmt: skip

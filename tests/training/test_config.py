@@ -1,6 +1,7 @@
 """The run's configuration: sections, validation, JSON round trip, dotted overrides, CLI."""
 
 import dataclasses
+import typing
 
 import pytest
 
@@ -83,9 +84,14 @@ def test_help_has_at_most_30_fields_before_the_algorithm_sections():
     assert count <= 30, count
 
 
+def parse_train_args(args):
+    from jaxswarm.cli import parse_train_command
+
+    return parse_train_command(args)[0]
+
+
 def test_the_cli_parses_sections_and_presets():
-    from jaxswarm.cli import parse_train_args
-    from jaxswarm.training.presets import paper
+    from jaxswarm.training.presets import PRESETS, paper
     from tests.tiny import TINY_ARGS
 
     assert parse_train_args([]) == TrainConfig()
@@ -100,6 +106,44 @@ def test_the_cli_parses_sections_and_presets():
         "team",
     )
     assert parse_train_args(["--algo", "mfac", "--mfac.gamma", "0.9"]).mfac.gamma == 0.9
+    for steps in ("4e6", "4_000_000", "4000000", "4.0E+6"):  # integers as researchers write them
+        assert parse_train_args(["--total-env-steps", steps]).total_env_steps == 4_014_080
+    cfg = parse_train_args(["--smfmarl.actor-hidden", "32", "16", "--replay.no-prioritised"])
+    assert cfg.smfmarl.actor_hidden == (32, 16) and not cfg.replay.prioritised
+    assert parse_train_args(["--env.team_size=5", "--env.n-obs=2"]).env.team_size == 5
+    from jaxswarm.cli import TrainSession
+
+    assert set(typing.get_args(typing.get_type_hints(TrainSession)["preset"])) == set(PRESETS)
+
+
+def test_train_help_shows_the_chosen_algorithms_options_only_in_under_120_lines(capsys):
+    from jaxswarm.cli import main
+    from jaxswarm.training.config import ALGORITHMS
+
+    for algo in ALGORITHMS:
+        assert main(["train", "--algo", algo, "--help"]) == 0
+        lines = capsys.readouterr().out.splitlines()
+        assert len(lines) < 120, (algo, len(lines))
+        text = "\n".join(lines)
+        assert f"--{algo}." in text and "--algo {smfmarl,mfac," in text
+        for other in ALGORITHMS:
+            assert other == algo or f"--{other}." not in text, (algo, other)
+        for flag in ("--preset", "--config", "--overwrite", "--track", "--coordinator"):
+            assert flag in text
+    assert main(["train", "--algo", "qmix", "-H"]) == 0
+    verbose = capsys.readouterr().out
+    assert "mixing" in verbose and len(verbose.splitlines()) > 120  # with the descriptions
+
+
+def test_jaxswarm_help_lists_the_commands_and_version_prints_it(capsys):
+    import jaxswarm
+    from jaxswarm.cli import COMMANDS, main
+
+    assert main(["--help"]) == 0
+    out = capsys.readouterr().out
+    assert all(f"  {name} " in out for name in COMMANDS)
+    assert main(["--version"]) == 0
+    assert capsys.readouterr().out == f"jaxswarm {jaxswarm.__version__}\n"
 
 
 def test_the_step_counts_are_rounded_as_the_run_makes_them_so_no_two_values_give_one_run():
