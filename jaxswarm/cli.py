@@ -50,6 +50,8 @@ class RenderConfig:
     out: str = "runs/render"
     """directory for engagement.mp4 (or .gif), snapshots.png and summary.json."""
     fps: int = 10
+    every: int = 1
+    """draw every Nth step (the last one always)."""
     format: Literal["auto", "mp4", "gif"] = "auto"
     """the animation's format: auto is MP4 where ffmpeg is found (matplotlib's
     `animation.ffmpeg_path`), GIF otherwise."""
@@ -64,7 +66,7 @@ class RenderConfig:
                 )
         for fields, low in (
             (("n_red", "n_blue", "steps"), 0),
-            (("fps",), 1),
+            (("fps", "every"), 1),
             (("n_obs", "n_obs_allies"), -1),
         ):
             for field in fields:
@@ -165,6 +167,7 @@ def render(cfg: RenderConfig) -> dict:
         n_red,
         length=length,
         fps=cfg.fps,
+        every=cfg.every,
         title=title,
     )
     write_json(os.path.join(cfg.out, "summary.json"), summary)
