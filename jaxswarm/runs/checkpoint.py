@@ -80,13 +80,14 @@ class Checkpointer:
     requires the same. Saving is asynchronous (`wait` blocks until the files are written; the
     runner waits before its next chunk), and a checkpoint only becomes visible once complete."""
 
-    def __init__(self, path: str, keep: int = 1, identity: dict | None = None):
+    def __init__(self, path: str, keep: int = 1, identity: dict | None = None, earlier: tuple = ()):
         path = os.path.abspath(path)
         options = ocp.CheckpointManagerOptions(max_to_keep=keep, create=True)
         handlers = {item: ocp.StandardCheckpointHandler() for item in ITEMS}
         self.manager = ocp.CheckpointManager(path, options=options, item_handlers=handlers)
         self.path = path
         self.identity = identity
+        self.earlier = earlier  # config digests an earlier jaxswarm recorded for this config
         self.pending: list[int] = []  # saved, not yet recorded
 
     def latest_step(self) -> int | None:
@@ -131,6 +132,8 @@ class Checkpointer:
             return f"it has no intact {RECORD} (an interrupted save?)", None
         if not isinstance(recorded, dict):
             return None, "it records no run identity (another program or jaxswarm wrote it)"
+        if recorded.get("config_sha256") in self.earlier:
+            recorded = {**recorded, "config_sha256": self.identity["config_sha256"]}
         if recorded != self.identity:
             short = lambda v: f"{v[:8]}..." if isinstance(v, str) and len(v) > 16 else repr(v)
             diff = [

@@ -60,6 +60,7 @@ LOCK = "run.lock"
 # what a run's identity compares, besides its run id: the config but for where the run lives,
 # how a session starts it and on how many devices (a moved run resumes, on any devices)
 NOT_IDENTITY = ("out", "resume", "devices", "total_env_steps")  # a run may be extended
+NOT_IDENTITY_0_1 = ("out", "resume", "devices")  # the digest jaxswarm 0.1.0 first recorded
 PACKAGES = ("jax", "jaxlib", "flax", "optax", "chex", "distrax", "flashbax", "orbax-checkpoint")
 
 
@@ -172,16 +173,12 @@ class RunDir:
         run_id = self.run_id()
         if run_id is None:
             return None
-        saved = config_to_dict(config)
-        for name in NOT_IDENTITY:
-            saved.pop(name)
-        text = json.dumps(saved, sort_keys=True)
         return {
             "algo": config.algo,
             "seed": config.seed,
             "num_seeds": config.num_seeds,
             "team_size": config.env.team_size,
-            "config_sha256": hashlib.sha256(text.encode()).hexdigest(),
+            "config_sha256": config_digest(config, NOT_IDENTITY),
             "run_id": run_id,
         }
 
@@ -356,7 +353,8 @@ class RunDir:
         from jaxswarm.runs.checkpoint import Checkpointer
 
         identity = self.identity(config) if config is not None else None
-        return Checkpointer(self.checkpoints, keep, identity)
+        earlier = (config_digest(config, NOT_IDENTITY_0_1),) if config is not None else ()
+        return Checkpointer(self.checkpoints, keep, identity, earlier)
 
     def check_resumes(self, config: TrainConfig) -> None:
         """ValueError naming every field in which `config` differs from the run here, but for
@@ -376,6 +374,14 @@ class RunDir:
             raise ValueError(
                 f"--resume: config differs from the run in {self.path}: {'; '.join(diff)}"
             )
+
+
+def config_digest(config: TrainConfig, leave_out: tuple[str, ...]) -> str:
+    """The SHA-256 of the config's JSON, but for the fields `leave_out`."""
+    saved = config_to_dict(config)
+    for name in leave_out:
+        saved.pop(name)
+    return hashlib.sha256(json.dumps(saved, sort_keys=True).encode()).hexdigest()
 
 
 def differences(run: dict, given: dict, prefix: str = "", skip: tuple = ()) -> list[str]:

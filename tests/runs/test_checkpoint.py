@@ -48,3 +48,26 @@ def test_missing_and_mismatched_checkpoints_are_clear_errors(tmp_path):
     with pytest.raises(ValueError, match="does not match this config"):
         ckpt.restore(wrong)
     ckpt.close()
+
+
+def test_a_checkpoint_recording_the_earlier_config_digest_restores_as_its_runs(tmp_path):
+    """Checkpoints whose identity digests the config with its total step count (as jaxswarm
+    recorded before a run could be extended) still restore; any other digest is refused."""
+    import json
+
+    import jaxswarm
+    from jaxswarm.runs.rundir import NOT_IDENTITY_0_1, config_digest
+    from tests.helpers import make_run, tiny_config
+
+    run = make_run(tmp_path / "run", "smfmarl")
+    record_file = tmp_path / "run" / "checkpoints" / "1" / "jaxswarm.json"
+    record = json.loads(record_file.read_text())
+    config = tiny_config(out=run)
+    for digest, restores in ((config_digest(config, NOT_IDENTITY_0_1), True), ("0" * 64, False)):
+        record["identity"]["config_sha256"] = digest
+        record_file.write_text(json.dumps(record))
+        if restores:
+            assert jaxswarm.load_policy(run)[1] is not None
+        else:
+            with pytest.raises(ValueError, match="belongs to another run: config_sha256"):
+                jaxswarm.load_policy(run)
