@@ -49,6 +49,9 @@ class RenderConfig:
     """episode length (0: the trained policies' max_steps; EnvParams.max_steps otherwise)."""
     out: str = "runs/render"
     """directory for engagement.mp4 (or .gif), snapshots.png and summary.json."""
+    arena: Literal["fixed", "density_scaled"] = "fixed"
+    """the arena with reference policies only: fixed (2 km) or density_scaled (grown with the
+    teams); a trained policy plays in its own."""
     fps: int = 10
     every: int = 1
     """draw every Nth step (the last one always)."""
@@ -112,7 +115,12 @@ def render_game(cfg: RenderConfig):
         sizes["n_obs"] = N_OBS if cfg.n_obs < 0 else cfg.n_obs
         sizes["n_obs_allies"] = N_OBS_ALLIES if cfg.n_obs_allies < 0 else cfg.n_obs_allies
         steps = cfg.steps or EnvParams.max_steps
-    env = PursuitEvasion(sizes["n_red"], sizes["n_blue"], sizes["n_obs"], sizes["n_obs_allies"])
+    arena = configs[0].env.arena if trained else cfg.arena
+    if trained and cfg.arena != "fixed" and cfg.arena != arena:
+        raise ValueError(f"--arena {cfg.arena}: {trained[0]} was trained with env.arena {arena}")
+    env = PursuitEvasion(
+        sizes["n_red"], sizes["n_blue"], sizes["n_obs"], sizes["n_obs_allies"], arena=arena
+    )
     if trained:
         from jaxswarm.training.train import env_params
 

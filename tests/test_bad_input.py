@@ -153,6 +153,11 @@ CLI = [
         E + "--mappo.num-epochs is an option of --algo mappo; this run trains smfmarl",
         2,
     ),
+    (
+        "train --env.arena big",
+        E + "--env.arena: 'big' is not one of ['fixed', 'density_scaled']",
+        2,
+    ),
     ("train --seed 4e-1", E + "--seed: '4e-1' is not an integer", 2),
     ("train --resume=yes", E + "--resume takes no value (--resume or its --no- form)", 2),
     (

@@ -33,7 +33,7 @@ from jaxswarm.evaluation.policies import REFERENCE_POLICIES
 from jaxswarm.runs import zoo
 from jaxswarm.runs.rundir import RunDir
 
-GAME = ("team_size", "n_obs", "n_obs_allies", "max_steps")  # EnvConfig fields a game is
+GAME = ("team_size", "n_obs", "n_obs_allies", "max_steps", "arena")  # EnvConfig fields a game is
 
 
 @dataclasses.dataclass(frozen=True)
@@ -109,7 +109,8 @@ def load_game(runs: tuple[str, ...]) -> tuple[Any, Any, list]:
                     f"{run} plays another game: env.{field} {getattr(config.env, field)}, "
                     f"{runs[0]} has {getattr(first, field)}"
                 )
-    env = PursuitEvasion(first.team_size, first.team_size, first.n_obs, first.n_obs_allies)
+    n = first.team_size
+    env = PursuitEvasion(n, n, first.n_obs, first.n_obs_allies, arena=first.arena)
     return env, env_params(configs[0], env), configs
 
 

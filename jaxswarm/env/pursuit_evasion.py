@@ -13,10 +13,18 @@ import numpy as np
 
 from jaxswarm.env import engagement, geometry, kinematics, observation, rewards
 from jaxswarm.env.pairs import Kinematics, Pairs, PairSearch, state_kinematics
-from jaxswarm.env.types import N_OBS, N_OBS_ALLIES, TEAM_SIZE, EnvParams, EnvState
+from jaxswarm.env.types import (
+    N_OBS,
+    N_OBS_ALLIES,
+    TEAM_SIZE,
+    EnvParams,
+    EnvState,
+    density_scaled,
+)
 
 SCATTER_EXTENT = 0.9  # scattered starts fill this fraction of the arena half-size
 GRID_FROM_AGENTS = 1000  # "auto" searches a grid from this many UAVs (docs/benchmarks.md)
+ARENAS = ("fixed", "density_scaled")
 GLOBAL_DIM = 7  # per UAV in `global_state`: [x/L, y/L, sin ψ, cos ψ, v/v_max, φ/φ_max, alive]
 
 
@@ -41,12 +49,20 @@ class PursuitEvasion:
         n_obs_allies: int = N_OBS_ALLIES,
         search: str = "auto",
         capacity: int = 16,
+        arena: str = "fixed",
     ):
-        """`search` finds the pairs within radar range: "dense" builds the table of every pair
+        """`arena` sets `default_params`' arena: "fixed", EnvParams' 2 km square at any team
+        size, or "density_scaled", grown with the team so that UAVs per unit area stay at
+        15v15's (`density_scaled`).
+
+        `search` finds the pairs within radar range: "dense" builds the table of every pair
         (O(n²)); "grid" searches a grid of radar-range cells (`neighbours`, up to 32,768 UAVs)
         and falls back to the dense table in a step where a row of three cells holds more than
-        `capacity` UAVs; "auto" (the default) is "grid" from GRID_FROM_AGENTS UAVs in all.
-        Both give the same results (docs/design.md, "Large swarms")."""
+        `capacity` UAVs; "auto" (the default) is "grid" where it was measured faster, from
+        GRID_FROM_AGENTS UAVs in all in the density-scaled arena, and "dense" otherwise (in
+        the fixed arena every row of cells is crowded from 50 a side: the grid only adds its
+        cost, docs/benchmarks.md). Both give the same results (docs/design.md, "Large
+        swarms")."""
         for name, value, low in (
             ("n_red", n_red, 1),
             ("n_blue", n_blue, 1),
@@ -57,6 +73,8 @@ class PursuitEvasion:
                 raise ValueError(f"PursuitEvasion: {name} must be an int >= {low}, got {value!r}")
         if search not in ("auto", "dense", "grid"):
             raise ValueError(f"PursuitEvasion: search must be auto, dense or grid, got {search!r}")
+        if arena not in ARENAS:
+            raise ValueError(f"PursuitEvasion: arena must be one of {list(ARENAS)}, got {arena!r}")
         if capacity < 1:
             raise ValueError(f"PursuitEvasion: capacity must be >= 1, got {capacity!r}")
         if search == "grid" and n_red + n_blue > 2**15:
@@ -68,7 +86,11 @@ class PursuitEvasion:
         self.obs_dim = observation.obs_dim(self.n_obs, self.n_obs_allies)
         self.global_dim = GLOBAL_DIM
         self.team_ids = np.array([0] * self.n_red + [1] * self.n_blue, np.int32)
-        grid = search == "grid" or (search == "auto" and GRID_FROM_AGENTS <= self.n_agents <= 2**15)
+        self.arena = arena
+        spread = arena == "density_scaled"
+        grid = search == "grid" or (
+            search == "auto" and spread and GRID_FROM_AGENTS <= self.n_agents <= 2**15
+        )
         # (cells a side, capacity): a side of sqrt(n) cells spans about 0.8 sqrt(n) radar
         # ranges, the extent of `density_scaled`'s arena
         cells = (math.ceil(math.sqrt(self.n_agents)), int(capacity)) if grid else None
@@ -78,6 +100,8 @@ class PursuitEvasion:
 
     @property
     def default_params(self) -> EnvParams:
+        if self.arena == "density_scaled":
+            return density_scaled(EnvParams(), (self.n_red + self.n_blue) / 2)
         return EnvParams()
 
     def team_size(self, team: int) -> int:

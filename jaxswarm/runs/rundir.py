@@ -376,11 +376,24 @@ class RunDir:
             )
 
 
+# fields added since checkpoints first recorded a config digest, with their defaults: a field
+# at its default is left out of the digest, so that earlier checkpoints keep their identity
+ADDED = {"env.arena": "fixed"}
+
+
 def config_digest(config: TrainConfig, leave_out: tuple[str, ...]) -> str:
-    """The SHA-256 of the config's JSON, but for the fields `leave_out`."""
+    """The SHA-256 of the config's JSON, but for the fields `leave_out` and the `ADDED` ones
+    at their defaults."""
     saved = config_to_dict(config)
     for name in leave_out:
         saved.pop(name)
+    for name, default in ADDED.items():
+        *path, last = name.split(".")
+        node = saved
+        for part in path:
+            node = node[part]
+        if node.get(last) == default:
+            node.pop(last)
     return hashlib.sha256(json.dumps(saved, sort_keys=True).encode()).hexdigest()
 
 

@@ -57,6 +57,9 @@ class EnvConfig:
             (D_catch - dr) / D_catch, so that the term is positive within radar range; 0 keeps
             it as written (EnvParams; docs/design.md). Win / loss / draw do not depend on it.
         reward_scale: multiplies the team reward (sum over a camp's agents) before learning.
+        arena: fixed (EnvParams' 2 km square) or density_scaled (grown with team_size to
+            15v15's UAVs per unit area, `jaxswarm.env.density_scaled`; large swarms then
+            search their neighbours on a grid, `PursuitEvasion`).
     """
 
     team_size: int = TEAM_SIZE
@@ -66,6 +69,7 @@ class EnvConfig:
     advantage_weight: float = EnvParams.advantage_weight
     advantage_range: float = EnvParams.advantage_range
     reward_scale: float = 0.1
+    arena: Literal["fixed", "density_scaled"] = "fixed"
 
     def __post_init__(self):
         check_config(

@@ -282,7 +282,7 @@ def make_train(
     """Builds the pure functions of a run; shapes come from `config` (static). `constrain`
     places each sampled batch: `sharding.batch_constraint` splits it over devices."""
     n = config.env.team_size
-    env = PursuitEvasion(n, n, config.env.n_obs, config.env.n_obs_allies)
+    env = PursuitEvasion(n, n, config.env.n_obs, config.env.n_obs_allies, arena=config.env.arena)
     params = env_params(config, env)
     train_params = params.replace(spawn_scatter=config.selfplay.exploring_starts)
     algo = config.algo_config.build(env.obs_dim, env.n_agents * GLOBAL_DIM, n)

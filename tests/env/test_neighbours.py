@@ -91,11 +91,23 @@ def test_the_grid_env_steps_as_the_dense_env():
             assert fell_back.any() and not fell_back.all(), fell_back
 
 
-def test_auto_searches_a_grid_for_large_swarms_only():
+def test_auto_searches_a_grid_for_large_swarms_in_the_density_scaled_arena_only():
+    """Where docs/benchmarks.md measured the grid faster: from 500 a side in the scaled arena
+    (1.94x); in the fixed 2 km arena the grid falls back every step and only adds its cost."""
+    half = GRID_FROM_AGENTS // 2
     assert PursuitEvasion(15, 15).search == "dense"
-    assert PursuitEvasion(GRID_FROM_AGENTS // 2, GRID_FROM_AGENTS // 2).search == "grid"
+    assert PursuitEvasion(half, half).search == "dense"  # fixed arena: 0.66x at 500 a side
+    scaled = PursuitEvasion(half, half, arena="density_scaled")
+    assert scaled.search == "grid"
+    assert PursuitEvasion(half - 1, half - 1, arena="density_scaled").search == "dense"
+    assert scaled.default_params.arena_half_size == pytest.approx(
+        density_scaled(EnvParams(), half).arena_half_size
+    )
+    assert PursuitEvasion(half, half).default_params == EnvParams()
     with pytest.raises(ValueError, match="search must be auto, dense or grid"):
         PursuitEvasion(search="kd")
+    with pytest.raises(ValueError, match="arena must be one of"):
+        PursuitEvasion(arena="big")
 
 
 def test_pair_uniforms_are_uniform_distinct_and_keyed():
