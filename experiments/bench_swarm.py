@@ -121,9 +121,18 @@ def plot(rows: list[dict], path: str) -> None:
         for search, color in (("dense", "tab:blue"), ("grid", "tab:orange")):
             axes[0].plot(n, [r[search] for r in sub], style, color=color, label=f"{search}, {game}")
             axes[1].plot(n, [r[f"{search}_us_per_uav"] for r in sub], style, color=color)
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+
+    plain = FuncFormatter(lambda value, _: f"{value:,.0f}" if value >= 1 else f"{value:g}")
+    sizes = sorted({r["n"] for r in rows})
     for ax, label in zip(axes, ("env-steps/s", "µs per UAV-step")):
         ax.set_xscale("log")
         ax.set_yscale("log")
+        ax.set_xticks(sizes)  # the sizes measured, as plain numbers (not 6×10¹)
+        ax.yaxis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+        for axis in (ax.xaxis, ax.yaxis):
+            axis.set_major_formatter(plain)
+            axis.set_minor_formatter(NullFormatter())
         ax.set_xlabel("UAVs a side")
         ax.set_ylabel(label)
         ax.grid(True, which="both", alpha=0.3)

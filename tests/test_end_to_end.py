@@ -19,10 +19,17 @@ PAPER = os.path.join(os.path.dirname(__file__), "..", "notebooks", "paper.ipynb"
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 
+def parameters(nb):
+    """The notebook's parameters cell: tagged "parameters", right after the title."""
+    (cell,) = [c for c in nb.cells if "parameters" in c.metadata.get("tags", [])]
+    assert nb.cells.index(cell) == 1 and nb.cells[0].source.startswith("# ")
+    return cell
+
+
 def execute_tiny(path, cwd):
-    """The notebook at `path` executed in `cwd` with its first cell set to `TINY = True`."""
+    """The notebook at `path` executed in `cwd` with its parameters cell set to `TINY = True`."""
     nb = nbformat.read(path, as_version=4)
-    nb.cells[0].source = "TINY = True"
+    parameters(nb).source = "TINY = True"
     NotebookClient(
         nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(cwd)}}
     ).execute()
@@ -35,34 +42,40 @@ def outputs(nb, cell_type="code"):
 
 def test_the_committed_notebook_shows_its_results():
     nb = nbformat.read(PATH, as_version=4)
-    assert nb.cells[0].source.strip().endswith("TINY = False")
+    assert parameters(nb).source.strip().endswith("TINY = False")
+    assert not any("https://" in c.source for c in nb.cells if c.cell_type == "code")
     data = [out.get("data", {}) for out in outputs(nb)]
     assert sum("image/png" in d for d in data) >= 1  # the curves
     assert sum("image/gif" in d for d in data) >= 1  # the engagement
     text = "".join(out.get("text", "") for out in outputs(nb))
     assert "win rate (95% interval)" in text and "random" in text
+    (line,) = [line for line in text.splitlines() if line.startswith("random ")]
+    assert float(line.split()[4]) >= 0.5  # the output policy beats random
 
 
 def test_the_committed_paper_notebook_shows_its_results():
     nb = nbformat.read(PAPER, as_version=4)
-    assert nb.cells[0].source.strip().endswith("TINY = False")
+    assert parameters(nb).source.strip().endswith("TINY = False")
+    assert not any("https://" in c.source for c in nb.cells if c.cell_type == "code")
     data = [out.get("data", {}) for out in outputs(nb)]
-    assert sum("image/png" in d for d in data) == 4  # curves, tournament, engagement, credit
+    assert sum("image/png" in d for d in data) == 4  # tournament, engagement, curves, credit
     text = "".join(out.get("text", "") for out in outputs(nb))
-    assert "| smfmarl | — |" in text and "| mfac |" in text  # the tournament's table
+    for name in ("smfmarl-seed0", "smfmarl-seed2", "qmix-seed0", "maddpg-seed0", "coma-seed0"):
+        assert f"| {name} |" in text, name  # the tournament's table of the shipped policies
 
 
 @pytest.mark.slow
 def test_the_paper_notebook_runs_end_to_end_with_the_tiny_config(tmp_path):
-    """Two tiny runs (SMFMARL and MFAC), the tournament, an engagement and the credit view."""
+    """A tournament of two shipped policies, a shipped engagement, a tiny SMFMARL run and its
+    credit view."""
     nb = execute_tiny(PAPER, tmp_path)
     root = tmp_path / "runs" / "paper-notebook-tiny"
-    for name in ("smfmarl/final.json", "mfac/final.json", "tournament/tournament.csv",
+    for name in ("smfmarl/final.json", "smfmarl/curves.png", "tournament/tournament.csv",
                  "engagement.png", "credit.png"):  # fmt: skip
         assert (root / name).stat().st_size > 0, name
     data = [out.get("data", {}) for out in outputs(nb)]
-    assert sum("image/png" in d for d in data) == 4  # curves, tournament, engagement, credit
-    assert "| smfmarl | — |" in "".join(out.get("text", "") for out in outputs(nb))
+    assert sum("image/png" in d for d in data) == 4  # tournament, engagement, curves, credit
+    assert "| smfmarl-seed0 | — |" in "".join(out.get("text", "") for out in outputs(nb))
 
 
 @pytest.mark.slow

@@ -177,7 +177,28 @@ def markdown(rows: list[dict], names: list[str]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def plot(rows: list[dict], names: list[str], path: str) -> None:
+def labels_of(cfg: TournamentConfig) -> dict[str, str]:
+    """What the plot calls each entrant: "SMFMARL seed 0 (zoo)", "QMIX seed 2 (runs/q2)",
+    "random (reference)"; the entrant's own name where two labels would be the same."""
+    _, _, configs = load_game(cfg.runs)
+    labels = {}
+    for name, run, config in zip(entrant_names(cfg.runs), cfg.runs, configs):
+        where = "zoo" if run.startswith(zoo.PREFIX) else name
+        seeds = range(config.seed, config.seed + config.num_seeds)
+        if config.num_seeds == 1 or zoo.is_policy_file(run):
+            labels[name] = f"{config.algo.upper()} seed {config.seed} ({where})"
+        else:
+            for seed in seeds:
+                labels[f"{name}/seed{seed}"] = f"{config.algo.upper()} seed {seed} ({where})"
+    labels.update({name: f"{name} (reference)" for name in cfg.references})
+    if len(set(labels.values())) < len(labels):
+        return {name: name for name in labels}
+    return labels
+
+
+def plot(rows: list[dict], names: list[str], path: str, labels: dict | None = None) -> None:
+    """The win-rate matrix and the first entrant's wins, draws and losses against each
+    opponent, entrants named by `labels` (default: their names)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -195,8 +216,9 @@ def plot(rows: list[dict], names: list[str], path: str) -> None:
             if i != j:
                 shade = "white" if abs(rate[i, j] - 0.5) > 0.3 else "black"
                 left.text(j, i, f"{rate[i, j]:.2f}", ha="center", va="center", color=shade)
-    left.set_xticks(range(n), names, rotation=45, ha="right")
-    left.set_yticks(range(n), names)
+    shown = [(labels or {}).get(name, name) for name in names]
+    left.set_xticks(range(n), shown, rotation=45, ha="right")
+    left.set_yticks(range(n), shown)
     left.set_xlabel("opponent")
     left.set_ylabel("entrant")
     left.set_title("win rate of the row against the column")
@@ -213,12 +235,12 @@ def plot(rows: list[dict], names: list[str], path: str) -> None:
     low = won - np.array([r["win_rate_low"] for r in first])
     high = np.array([r["win_rate_high"] for r in first]) - won
     right.errorbar(won, y, xerr=[low, high], fmt="none", ecolor="black", capsize=3)
-    right.set_yticks(y, [r["second"] for r in first])
+    right.set_yticks(y, [(labels or {}).get(r["second"], r["second"]) for r in first])
     right.set_xlim(0, 1)
     counts = "/".join(str(e) for e in sorted(set(episodes.tolist())))
     right.set_xlabel(f"share of the pairing's {counts} episodes (whiskers: 95% interval)")
-    right.set_title(f"{names[0]} against each opponent")
-    right.legend(loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=3, fontsize=8)
+    right.set_title(f"{shown[0]} against each opponent")
+    right.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)  # beside the bars
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -256,7 +278,7 @@ def tournament(cfg: TournamentConfig) -> list[dict]:
     write_json(
         os.path.join(cfg.out, "tournament.json"), {"config": dataclasses.asdict(cfg), "rows": rows}
     )
-    plot(rows, names, os.path.join(cfg.out, "tournament.png"))
+    plot(rows, names, os.path.join(cfg.out, "tournament.png"), labels_of(cfg))
     print(summary)
     print(f"-> {cfg.out}/tournament.csv, tournament.md, tournament.json, tournament.png")
     return rows

@@ -287,7 +287,10 @@ class RunDir:
         """Draws curves.png from metrics.jsonl."""
         from jaxswarm.runs.plots import plot_curves
 
-        plot_curves(self.read_metrics(), self.file(CURVES))
+        config = self.read_config()
+        seeds = f"seed {config.seed}" if config.num_seeds == 1 else f"{config.num_seeds} seeds"
+        title = f"{config.algo}, {seeds}: {os.path.basename(os.path.abspath(self.path))}"
+        plot_curves(self.read_metrics(), self.file(CURVES), title)
 
     # ------------------------------------------------------------------ final.json
     def read_final(self) -> dict[str, Any] | None:
