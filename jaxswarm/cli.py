@@ -447,14 +447,15 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _help(name: str, args: list[str]) -> int:
-    """Prints a command's help (tyro's, from its config dataclass); returns 0."""
+    """Prints a command's help (tyro's, from its config dataclass; train's one line an option
+    but with -H); returns 0."""
     verbose = bool({"-H", "--help-verbose"} & set(args))
     try:
         if name == "train":
             train_help(args, verbose)
         else:
-            cls = HELP[name]()
-            tyro.cli(cls, args=["--help"], prog=f"jaxswarm {name}", compact_help=not verbose)
+            cls = HELP[name]()  # a few options: each with its description
+            tyro.cli(cls, args=["--help"], prog=f"jaxswarm {name}")
     except SystemExit as done:  # tyro exits after the help
         return done.code if isinstance(done.code, int) else 0
     return 0
