@@ -40,13 +40,14 @@ def scalars(record: dict[str, Any]) -> dict[str, float]:
 
 class Tracking:
     """The run's trackers; `log(records)` after each chunk's metrics.jsonl lines, `close()`
-    at the end. `start`: the chunk the run resumes from (0 for a new run)."""
+    at the end. `start`: the chunk the run resumes from (0 for a new run, or a resumed one
+    that had no checkpoint yet: its earlier events are all purged)."""
 
     def __init__(self, run_dir: str, config: TrainConfig, start: int, track: bool, run_id):
         from tensorboardX import SummaryWriter
 
         self.steps, self.many = config.steps_per_chunk, config.num_seeds > 1
-        purge = start * self.steps + 1 if start else None  # drops steps after the checkpoint
+        purge = start * self.steps + 1 if config.resume else None  # steps after the checkpoint
         self.writers = {
             seed: SummaryWriter(
                 os.path.join(run_dir, "tensorboard", f"seed{seed}"), purge_step=purge
