@@ -113,6 +113,18 @@ def test_a_run_extended_on_resume_continues_and_tensorboard_drops_the_replayed_s
         jaxswarm.run(shorter, progress=False)
 
 
+def test_a_run_resumed_before_its_first_checkpoint_purges_every_earlier_event(result, tmp_path):
+    out, config, *_ = result
+    copy = tmp_path / "restarted"
+    shutil.copytree(out, copy)
+    shutil.rmtree(copy / "checkpoints")  # killed before its first checkpoint: it starts over
+    (copy / "final.json").unlink()
+    jaxswarm.run(dataclasses.replace(config, out=str(copy), resume=True), progress=False)
+    found = events(copy / "tensorboard" / f"seed{config.seed}")
+    assert [e.step for e in found if e.HasField("session_log")] == [1]  # steps >= 1 discarded
+    assert [r["chunk"] for r in records_of(copy)] == [1, 2, 3, 4]
+
+
 def test_a_new_run_from_a_saved_config_takes_the_flags_over_it(result, tmp_path):
     out, config, *_ = result
     again = tmp_path / "again"
