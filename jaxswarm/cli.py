@@ -454,24 +454,13 @@ def _help(name: str, args: list[str]) -> int:
         if name == "train":
             train_help(args, verbose)
         else:
-            cls = HELP[name]()  # a few options: each with its description
-            tyro.cli(cls, args=["--help"], prog=f"jaxswarm {name}")
+            from jaxswarm.analysis.tournament import TournamentConfig
+
+            cls = {"render": RenderConfig, "export": ExportConfig}.get(name, TournamentConfig)
+            tyro.cli(cls, args=["--help"], prog=f"jaxswarm {name}")  # each with its description
     except SystemExit as done:  # tyro exits after the help
         return done.code if isinstance(done.code, int) else 0
     return 0
-
-
-def _tournament_config():
-    from jaxswarm.analysis.tournament import TournamentConfig
-
-    return TournamentConfig
-
-
-HELP = {
-    "render": lambda: RenderConfig,
-    "export": lambda: ExportConfig,
-    "tournament": _tournament_config,
-}
 
 
 def _os_message(err: Exception) -> str:
