@@ -1,9 +1,13 @@
-"""How a trained policy wins and loses: for each side assignment against a reference policy,
-win / loss / draw counts, episode length, UAVs alive at the end and how each camp's UAVs were
-lost (caught, or out of the arena), and how many of the catches were trades: the caught UAV
-had its catcher locked in the same step (head-on, each in the other's pursuit cone).
+"""How a trained policy wins and loses: for each side assignment against an opponent, win /
+loss / draw counts, episode length, UAVs alive at the end and how each camp's UAVs were lost
+(caught, or out of the arena), how many of the catches were trades (the caught UAV had its
+catcher locked in the same step: head-on, each in the other's pursuit cone), and how close the
+camps came: the nearest pair of enemies over the episode, and the episodes in which no UAV
+ever had an enemy within radar range. The policy and its opponent are each a run directory,
+zoo:NAME, a policy file or (the opponent) a reference policy.
 
     python experiments/outcomes.py runs/train --opponent random --episodes 200
+    python experiments/outcomes.py zoo:smfmarl-seed0 --opponent zoo:maddpg-seed0
 """
 
 from __future__ import annotations
@@ -18,8 +22,8 @@ import tyro
 
 @dataclasses.dataclass(frozen=True)
 class Args:
-    run_dir: tyro.conf.Positional[str]
-    opponent: str = "random"  # a reference policy: random, pursuit or evade
+    policy: tyro.conf.Positional[str]  # a run directory, zoo:NAME or a policy file
+    opponent: str = "random"  # random, pursuit, evade, or a trained policy as `policy`
     episodes: int = 200  # per side assignment
     seed: int = 7
 
@@ -40,12 +44,21 @@ def outcomes(env, params, red, blue, keys, learner_team: int) -> dict[str, float
         dist = jnp.linalg.norm(last.pos[:, None] - last.pos[None], axis=-1)
         near = (dist < params.radar_range) & (last.alive & mine)[None, :]
         unseen = last.alive & ~mine & ~jnp.any(near, axis=-1)
+        # the nearest pair of alive enemies at each step
+        pos, alive = traj.states.pos, traj.states.alive  # [T + 1, n, ...]
+        gap = jnp.linalg.norm(pos[:, :, None] - pos[:, None], axis=-1)
+        enemies = (mine[:, None] != mine[None, :]) & alive[:, :, None] & alive[:, None, :]
+        nearest = jnp.min(jnp.where(enemies, gap, jnp.inf), axis=(1, 2))
+        closest = jnp.min(nearest)
         # caught in a step in which the caught UAV also locked one of its catchers
         catchers = traj.locks == 2  # [T, catcher, caught]
         traded = jnp.any(catchers & (jnp.swapaxes(traj.locks, 1, 2) >= 1), axis=(0, 1))
-        return traj.winner, traj.length, last.alive, gone & outside, gone & ~outside, unseen, traded
+        met = closest < params.radar_range
+        ends = (traj.winner, traj.length, last.alive, gone & outside, gone & ~outside)
+        return *ends, unseen, traded, closest, met
 
-    winner, length, alive, out, caught, unseen, traded = jax.jit(jax.vmap(one))(keys)
+    played = jax.jit(jax.vmap(one))(keys)
+    winner, length, alive, out, caught, unseen, traded, closest, met = played
     mean = lambda x, rows, eps=slice(None): round(float(jnp.mean(jnp.sum(x[eps][:, rows], -1))), 2)
     lost = winner != learner_team
     some_lost = bool(lost.any())
@@ -61,6 +74,9 @@ def outcomes(env, params, red, blue, keys, learner_team: int) -> dict[str, float
             mean(traded, mine),
             mean(traded, ~mine),
         ),
+        "closest enemies (m, mean)": round(float(jnp.mean(closest)), 1),
+        "never within radar range (episodes)": int(jnp.sum(~met)),
+        "never within radar range, drawn (episodes)": int(jnp.sum(~met & (winner == -1))),
         "not won: alive at the end (learner, opponent)": (
             (mean(alive, mine, lost), mean(alive, ~mine, lost)) if some_lost else None
         ),
@@ -71,13 +87,10 @@ def outcomes(env, params, red, blue, keys, learner_team: int) -> dict[str, float
 
 
 def main(args: Args) -> dict:
-    from jaxswarm.evaluation.policies import get_policy
-    from jaxswarm.runs.load import load_policy, load_trainer
+    from jaxswarm.cli import RenderConfig, render_game
 
-    policy, params = load_policy(args.run_dir)  # clear errors for a bad run_dir
-    _, trainer = load_trainer(args.run_dir)  # the run's env and params
-    env, env_params = trainer.env, trainer.params
-    learner, rival = (policy, params), (get_policy(args.opponent), None)
+    # the trained policies' game, and clear errors for a bad source
+    env, env_params, learner, rival = render_game(RenderConfig(args.policy, args.opponent))
     keys = jax.random.split(jax.random.key(args.seed), args.episodes)
     result = {
         "learner red": outcomes(env, env_params, learner, rival, keys, 0),
