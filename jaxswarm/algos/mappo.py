@@ -12,7 +12,10 @@ Learning All You Need in the StarCraft Multi-Agent Challenge?"; in the authors' 
 Policy: π_θ(·|o_i) = N(μ_θ(o_i), diag σ²), σ = exp(log σ) a learnt state-independent vector
 (from 0), one network shared by every agent of both camps; the raw sample goes to the env,
 which clips it to [-1, 1], and its own log-probability enters the ratio. The greedy policy is
-the mean, clipped. Value: V_φ(x_i) of the team reward, x_i the agent-specific global state
+the mean, clipped. Value: V_φ(x_i) of agent i's own reward r_i (`reward="agent"`: the
+reference's buffer holds one reward per agent, the one its env gives that agent; MPE's
+collaborative worlds and SMAC give every agent the same team reward, this game each UAV its
+own; `reward="team"` trains on the camp's sum instead), x_i the agent-specific global state
 (`agent_state`: every UAV's global features re-centred on agent i, agent i's observation and
 one-hot index, the episode clock; a UAV not alive reads zeros but for its index and the clock:
 death masking) or, for IPPO, [o_i, τ]. Along the learner's trajectories (whole episodes,
@@ -38,10 +41,11 @@ Departures, all deliberate: feed-forward networks (the reference's default is re
 `use_recurrent_policy False` is this); the observation's body-frame features (`egocentric`), as
 every algorithm here; the agent-specific global state is this game's analogue of the reference's
 SMAC form (every UAV's features relative to the agent, its own observation and index); the episode
-clock in the value (with `clock` on; off by default it reads 0); the time limit ends the return (the
-reference's default too); one summed log-probability per agent (the reference's Box path copies it
-into every action dimension, scaling the policy loss by the action size); the trainer's self-play
-and exploring starts.
+clock in the value (with `clock` on; off by default it reads 0); the time limit ends the return
+(the reference's default too), and an agent's return ends where it is caught (the reference's runs
+to the episode's end, the steps after death masked out of the losses); one summed log-probability
+per agent (the reference's Box path copies it into every action dimension, scaling the policy loss
+by the action size); the trainer's self-play and exploring starts.
 """
 
 from __future__ import annotations
@@ -82,6 +86,7 @@ class MAPPOConfig(onpolicy.OnPolicyConfig):
         value_norm: normalise the value's targets by a running mean and variance.
         log_std_init: initial log σ of the policy's Gaussian.
         value_input: what the value reads: "agent_state" (MAPPO) or "obs" (IPPO).
+        reward: "agent" (each agent's own, as the reference's per-agent buffer) or "team".
     """
 
     gamma: float = 0.99
@@ -98,6 +103,7 @@ class MAPPOConfig(onpolicy.OnPolicyConfig):
     value_norm: bool = True
     log_std_init: float = 0.0
     value_input: Literal["agent_state", "obs"] = "agent_state"
+    reward: Literal["team", "agent"] = "agent"
 
     section = "mappo"
 

@@ -72,16 +72,18 @@ def assert_critic_fits_a_fixed_batch(algo, state, seed: int) -> None:
     assert float(metrics["critic_loss"]) < 0.1 * first
 
 
-def assert_critic_fits_terminal_trajectories(algo, state, batch, steps: int):
+def assert_critic_fits_terminal_trajectories(algo, state, batch, steps: int, reward="team"):
     """`steps` updates on terminal trajectories cut the critic loss tenfold, and its targets
-    are the rewards themselves (the on-policy algorithms)."""
+    are the rewards themselves (the on-policy algorithms): the team's, or ("agent") each
+    agent's own."""
     update = jit_update(algo)
     losses = []
     for step in range(steps):
         state, metrics, _ = update(state, batch, jax.random.key(step))
         losses.append(float(metrics["critic_loss"]))
     assert losses[-1] < 0.1 * losses[0]
-    np.testing.assert_allclose(float(metrics["target_mean"]), float(batch.reward.mean()), 1e-6)
+    rewards = batch.agent_reward if reward == "agent" else batch.reward
+    np.testing.assert_allclose(float(metrics["target_mean"]), float(rewards.mean()), 1e-6)
     return state
 
 

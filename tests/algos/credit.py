@@ -13,6 +13,7 @@ policy and fails. On-policy algorithms learn from trajectories of `T` such time 
 batch, as their phases are in a run.
 """
 
+import dataclasses
 import types
 
 import distrax
@@ -105,9 +106,13 @@ def blind_error(data, grid: bool) -> float:
 
 def learn(name: str, task, updates: int) -> tuple[float, float, float]:
     """(greedy error before, after `updates` of the algorithm's own updates, the best blind
-    policy's error) on the test states, the algorithm `name` with its default config."""
+    policy's error) on the test states, the algorithm `name` with its default config; one
+    that can learn from each agent's own reward (MAPPO, IPPO) learns from the team's."""
     env, train, test = task
-    algo = getattr(TrainConfig(), name).build(env.obs_dim, env.n_agents * GLOBAL_DIM, TEAM)
+    config = getattr(TrainConfig(), name)
+    if getattr(config, "reward", "team") != "team":
+        config = dataclasses.replace(config, reward="team")
+    algo = config.build(env.obs_dim, env.n_agents * GLOBAL_DIM, TEAM)
     shape = (T, BATCH) if algo.on_policy else (BATCH,)
 
     def step(state, xs):

@@ -131,7 +131,7 @@ def test_the_value_fits_terminal_rewards(built):
     algo, state, config = built
     algo = make_mappo(dataclasses.replace(config, critic_lr=3e-3), OBS, STATE, N)
     batch = as_trajectories(make_batch(jax.random.key(4), terminated=1.0, reward=3.0))
-    assert_critic_fits_terminal_trajectories(algo, state, batch, 60)
+    assert_critic_fits_terminal_trajectories(algo, state, batch, 60, config.reward)
 
 
 def test_greedy_is_the_clipped_mean(built):
@@ -144,11 +144,15 @@ def test_greedy_is_the_clipped_mean(built):
 
 
 # ----------------------------------------------------------- the losses, by hand
-def test_mappo_phase_data_normalises_advantages_over_the_alive_and_returns_are_gae():
-    """One-step trajectories [T = 1, E = B] (without value normalisation): the return is r +
-    γ (1 − terminated) V(x′), the advantage the return less V(x), normalised over the alive
-    agents."""
+@pytest.mark.parametrize("reward", [None, "team"])
+def test_mappo_phase_data_normalises_advantages_over_the_alive_and_returns_are_gae(reward):
+    """One-step trajectories [T = 1, E = B] (without value normalisation): by default agent i's
+    return is r_i + γ (1 − end_i) V(x′_i), r_i its own reward and end_i the episode's end or its
+    capture; with reward "team" the camp's, r + γ (1 − terminated) V(x′_i). The advantage is
+    the return less V(x_i), normalised over the alive agents."""
     config = dataclasses.replace(SMALL, gamma=GAMMA, value_norm=False)
+    if reward is not None:
+        config = dataclasses.replace(config, reward=reward)
     algo = make_mappo(config, OBS, STATE, N)
     state = algo.init(jax.random.key(0))
     nets = mappo.mappo_networks(config, OBS, STATE, N)
@@ -159,7 +163,11 @@ def test_mappo_phase_data_normalises_advantages_over_the_alive_and_returns_are_g
     _, v = value(state.critic, traj, False)
     _, v_next = value(state.critic, traj, True)
     b_, v, v_next = host(batch), np.asarray(v[0]), np.asarray(v_next[0])
-    returns = b_.reward[:, None] + GAMMA * (1 - b_.terminated)[:, None] * v_next
+    if reward is None:
+        end = np.maximum(b_.terminated[:, None], 1.0 - b_.next_alive)
+        returns = b_.agent_reward + GAMMA * (1 - end) * v_next
+    else:
+        returns = b_.reward[:, None] + GAMMA * (1 - b_.terminated)[:, None] * v_next
     close(data["returns"], returns)
     raw = returns - v
     mean = raw[b_.alive].mean()
