@@ -106,11 +106,11 @@ def blind_error(data, grid: bool) -> float:
 
 def learn(name: str, task, updates: int) -> tuple[float, float, float]:
     """(greedy error before, after `updates` of the algorithm's own updates, the best blind
-    policy's error) on the test states, the algorithm `name` with its default config; one
-    that can learn from each agent's own reward (MAPPO, IPPO) learns from the team's."""
+    policy's error) on the test states, the algorithm `name` with its default config, but
+    MAPPO and IPPO learning from the team reward (their default is each agent's own)."""
     env, train, test = task
     config = getattr(TrainConfig(), name)
-    if getattr(config, "reward", "team") != "team":
+    if name in ("mappo", "ippo"):
         config = dataclasses.replace(config, reward="team")
     algo = config.build(env.obs_dim, env.n_agents * GLOBAL_DIM, TEAM)
     shape = (T, BATCH) if algo.on_policy else (BATCH,)
