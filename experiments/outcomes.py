@@ -44,12 +44,11 @@ def outcomes(env, params, red, blue, keys, learner_team: int) -> dict[str, float
         dist = jnp.linalg.norm(last.pos[:, None] - last.pos[None], axis=-1)
         near = (dist < params.radar_range) & (last.alive & mine)[None, :]
         unseen = last.alive & ~mine & ~jnp.any(near, axis=-1)
-        # the nearest pair of alive enemies at each step
+        # the closest two alive enemies came over the episode
         pos, alive = traj.states.pos, traj.states.alive  # [T + 1, n, ...]
         gap = jnp.linalg.norm(pos[:, :, None] - pos[:, None], axis=-1)
         enemies = (mine[:, None] != mine[None, :]) & alive[:, :, None] & alive[:, None, :]
-        nearest = jnp.min(jnp.where(enemies, gap, jnp.inf), axis=(1, 2))
-        closest = jnp.min(nearest)
+        closest = jnp.min(jnp.where(enemies, gap, jnp.inf))
         # caught in a step in which the caught UAV also locked one of its catchers
         catchers = traj.locks == 2  # [T, catcher, caught]
         traded = jnp.any(catchers & (jnp.swapaxes(traj.locks, 1, 2) >= 1), axis=(0, 1))
