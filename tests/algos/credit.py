@@ -137,7 +137,7 @@ def assert_learns(name: str, task, updates: int) -> None:
     assert after < PASS * blind, f"{name}: {before:.3f} -> {after:.3f}, blind {blind:.3f}"
 
 
-def fit_grid_actor(task, loss: str, updates: int) -> tuple[float, float]:
+def fit_grid_actor(task, loss: str, updates: int, table: bool = False) -> tuple[float, float]:
     """(greedy error, the share of the held-out agent-states that take the most common greedy
     action) after `updates` steps of COMA's actor network and optimiser, with its default
     config, on batches of the train states, of `loss`:
@@ -148,12 +148,22 @@ def fit_grid_actor(task, loss: str, updates: int) -> tuple[float, float]:
       less its teammates' terms (which the counterfactual advantage cancels);
     - "cross_entropy": the cross-entropy of the softmax policy to each agent's best grid
       action.
+
+    With `table`, the policy is a table of logits, one row per train agent-state (from zero,
+    the optimiser's step 100 times COMA's: a row learns from its own samples alone), in place
+    of the network shared by every state; it cannot generalise, so it is scored on the train
+    states.
     """
     env, train, test = task
     config = TrainConfig().coma
-    actor_def, params = networks.split(coma.make_actor(config, env.obs_dim, networks.Rngs(0)))
-    logits = lambda p, obs: networks.merge(actor_def, p)(obs)
-    tx = coma.rmsprop(config.actor_lr, config.grad_clip)
+    if table:
+        params = jnp.zeros(train[2].shape + (discrete.NUM_ACTIONS,))
+        logits = lambda p, rows: p[rows]
+        test = train
+    else:
+        actor_def, params = networks.split(coma.make_actor(config, env.obs_dim, networks.Rngs(0)))
+        logits = lambda p, rows: networks.merge(actor_def, p)(train[0][rows])
+    tx = coma.rmsprop(config.actor_lr * (100 if table else 1), config.grad_clip)
     grid = discrete.to_action(jnp.arange(discrete.NUM_ACTIONS))
 
     def objective(p, key, progress):
@@ -162,12 +172,13 @@ def fit_grid_actor(task, loss: str, updates: int) -> tuple[float, float]:
         obs, _, alive, target, _ = (x[rows] for x in train)
         values = -jnp.sum((grid - target[..., None, :]) ** 2, -1)  # [B, N, 9]
         if loss == "cross_entropy":
-            log_p = jax.nn.log_softmax(logits(p, obs), -1)
+            log_p = jax.nn.log_softmax(logits(p, rows), -1)
             best = discrete.taken(log_p, jnp.argmax(values, -1))
             return -jnp.sum(best * alive) / jnp.sum(alive)
         epsilon = config.epsilon(progress)
-        pi = lambda a, o: distrax.Categorical(
-            probs=(1 - epsilon) * jax.nn.softmax(logits(a, o), -1) + epsilon / discrete.NUM_ACTIONS
+        pi = lambda a, _: distrax.Categorical(
+            probs=(1 - epsilon) * jax.nn.softmax(logits(a, rows), -1)
+            + epsilon / discrete.NUM_ACTIONS
         )
         actions = discrete.to_action(pi(p, obs).sample(seed=key_act))
         batch = types.SimpleNamespace(obs=obs, actions=actions, alive=alive)
@@ -181,8 +192,11 @@ def fit_grid_actor(task, loss: str, updates: int) -> tuple[float, float]:
 
     xs = (jax.random.split(jax.random.key(3), updates), jnp.arange(updates) / updates)
     (params, _), _ = jax.jit(lambda c: jax.lax.scan(step, c, xs))((params, tx.init(params)))
-    obs, _, alive, target, _ = test
-    greedy = jnp.argmax(logits(params, obs), -1)
+    _, _, alive, target, _ = test
+    if table:
+        greedy = jnp.argmax(params, -1)
+    else:
+        greedy = jnp.argmax(networks.merge(actor_def, params)(test[0]), -1)
     error = jnp.sum((discrete.to_action(greedy) - target) ** 2, -1)
     counts = np.bincount(np.asarray(greedy)[np.asarray(alive)], minlength=discrete.NUM_ACTIONS)
     return float(jnp.sum(error * alive) / jnp.sum(alive)), float(counts.max() / counts.sum())

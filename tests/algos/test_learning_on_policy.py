@@ -30,7 +30,9 @@ def test_comas_actor_update_settles_on_one_action_given_the_true_action_values(c
     """Where COMA's collapse lies: its actor update alone, fed the credit task's true action
     values in place of its critic's, takes one action in every held-out state (the best
     constant action's error), while the same network and optimiser fitted by cross-entropy to
-    each state's best action learn a state-dependent policy that passes the credit test."""
+    each state's best action learn a state-dependent policy that passes the credit test, and
+    the same update on a table of logits per agent-state learns each state's best action:
+    the collapse is the policy gradient through a network shared by every state."""
     blind = credit.blind_error(credit_task[2], grid=True)
     error, share = credit.fit_grid_actor(credit_task, "coma", 300)
     print(f"coma's actor loss: greedy error {error:.3f}, top action share {share:.3f}")
@@ -38,3 +40,7 @@ def test_comas_actor_update_settles_on_one_action_given_the_true_action_values(c
     error, share = credit.fit_grid_actor(credit_task, "cross_entropy", 300)
     print(f"cross-entropy: greedy error {error:.3f}, top action share {share:.3f}")
     assert error < credit.PASS * blind and share < 0.75
+    blind_train = credit.blind_error(credit_task[1], grid=True)
+    error, share = credit.fit_grid_actor(credit_task, "coma", 300, table=True)
+    print(f"coma's actor loss, a table: greedy error {error:.3f} on the train states")
+    assert error < credit.PASS * blind_train and share < 0.75
