@@ -138,9 +138,9 @@ def assert_learns(name: str, task, updates: int) -> None:
 
 
 def fit_grid_actor(task, loss: str, updates: int, table: bool = False) -> tuple[float, float]:
-    """(greedy error, the share of the held-out agent-states that take the most common greedy
-    action) after `updates` steps of COMA's actor network and optimiser, with its default
-    config, on batches of the train states, of `loss`:
+    """(greedy error, the share of the held-out agent-states, or with `table` the train ones,
+    that take the most common greedy action) after `updates` steps of COMA's actor network
+    and optimiser, with its default config, on batches of the train states, of `loss`:
 
     - "coma": COMA's actor loss (`coma.actor_loss`, the counterfactual advantage, its ε
       schedule over the test) fed the true action values in place of its critic's. Agent i's
@@ -149,10 +149,11 @@ def fit_grid_actor(task, loss: str, updates: int, table: bool = False) -> tuple[
     - "cross_entropy": the cross-entropy of the softmax policy to each agent's best grid
       action.
 
-    With `table`, the policy is a table of logits, one row per train agent-state (from zero,
-    the optimiser's step 100 times COMA's: a row learns from its own samples alone), in place
-    of the network shared by every state; it cannot generalise, so it is scored on the train
-    states.
+    With `table`, the policy is a table of logits, one row per train agent-state, from zero,
+    in place of the network shared by every state, and the optimiser's step is 100 times
+    COMA's (under RMSprop a logit of the table moves about one step an update, where the
+    network's move by many weights' steps); a table cannot generalise, so it is scored on the
+    train states.
     """
     env, train, test = task
     config = TrainConfig().coma

@@ -42,5 +42,5 @@ def test_comas_actor_update_settles_on_one_action_given_the_true_action_values(c
     assert error < credit.PASS * blind and share < 0.75
     blind_train = credit.blind_error(credit_task[1], grid=True)
     error, share = credit.fit_grid_actor(credit_task, "coma", 300, table=True)
-    print(f"coma's actor loss, a table: greedy error {error:.3f} on the train states")
+    print(f"coma's actor loss, a table: greedy error {error:.3f}, top action share {share:.3f}")
     assert error < credit.PASS * blind_train and share < 0.75
