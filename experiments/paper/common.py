@@ -74,7 +74,10 @@ PROFILES = {
 }
 REFERENCES = ("random", "pursuit")
 # the paper's comparison (Fig. 2, 3): SMFMARL and its three baselines, each with its defaults
-ALGORITHMS = {name: (name, {}) for name in ("smfmarl", "qmix", "maddpg", "coma")}
+# but COMA, which runs its better screened variant, half the envs against the initial policy
+# (docs/benchmarks.md, "Which variant the comparison runs")
+ALGORITHMS = {name: (name, {}) for name in ("smfmarl", "qmix", "maddpg")}
+ALGORITHMS["coma"] = ("coma", {"selfplay.pool": 2})
 
 
 @dataclasses.dataclass(frozen=True)
