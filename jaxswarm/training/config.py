@@ -167,15 +167,11 @@ class SelfPlayConfig:
             scattered over the arena (EnvParams.spawn_scatter) instead of in the two facing
             formations, so that the policy also meets the arena edge and empty radar.
             Evaluation always plays the formation start.
-        initial_half_steps: env steps at the start of a run in which the pool plays as a pool
-            of 2: the first half of its groups the initial policy, the other half the latest
-            snapshot; after them, each snapshot its own group (0: never; needs an even pool).
     """
 
     interval: int = 100_000
     pool: int = 4
     exploring_starts: float = 0.5
-    initial_half_steps: int = 0
 
     def __post_init__(self):
         check_config(
@@ -185,11 +181,6 @@ class SelfPlayConfig:
                 (self.interval >= 1, "interval must be >= 1"),
                 (self.pool >= 1, "pool must be >= 1"),
                 (0.0 <= self.exploring_starts <= 1.0, "exploring_starts must be in [0, 1]"),
-                (self.initial_half_steps >= 0, "initial_half_steps must be >= 0"),
-                (
-                    self.initial_half_steps == 0 or self.pool % 2 == 0,
-                    "pool must be even with initial_half_steps > 0",
-                ),
             ],
         )
 

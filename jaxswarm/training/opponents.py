@@ -4,12 +4,11 @@ A pool holds `size` frozen snapshots of the learner's policy parameters, stacked
 axis. Every `interval` env steps the latest learner policy replaces a snapshot: with one
 snapshot (the paper) it is simply replaced; with two or more, snapshot 0 stays the initial
 policy and replacements cycle through the others, oldest first. In collection, snapshot g
-plays group g of the envs of each side assignment; halved, the first half of the groups play
-the initial policy and the other half the latest snapshot, as a pool of 2 would.
+plays group g of the envs of each side assignment.
 
     pool = opponents.init(policy_params, size=4)
     pool = opponents.update(pool, latest_params, env_steps, interval)
-    actions = opponents.actions(algo.act, pool, obs, key, progress, opponents.groups(pool, halved))
+    actions = opponents.actions(algo.act, pool, obs, key, progress)
 """
 
 from __future__ import annotations
@@ -66,32 +65,15 @@ def update(pool: Pool, policy: Any, env_steps: chex.Array, interval: int) -> Poo
     )
 
 
-def groups(pool: Pool, halved: chex.Array) -> chex.Array:
-    """The snapshot i32[size] that plays each group: snapshot g group g, or, where `halved`
-    (bool[]), the initial policy the first half of the groups and the latest snapshot the rest
-    (an even size)."""
-    n = size(pool)
-    own = jnp.arange(n)
-    return jnp.where(halved, jnp.where(own < n // 2, 0, slot(pool.swaps, n)), own)
-
-
 def actions(
-    act: Callable,
-    pool: Pool,
-    obs: chex.Array,
-    key: chex.PRNGKey,
-    progress: chex.Array,
-    players: chex.Array | None = None,
+    act: Callable, pool: Pool, obs: chex.Array, key: chex.PRNGKey, progress: chex.Array
 ) -> chex.Array:
     """Actions f32[E, N, 2] of the opposing camps for their observations f32[E, N, obs_dim]:
-    the first E/2 envs are one side assignment, the rest the other, and snapshot `players[g]`
-    (default g, see `groups`) plays group g of each (one batched `act` call per group)."""
+    the first E/2 envs are one side assignment, the rest the other, and snapshot g plays group
+    g of each (one batched `act` call per snapshot)."""
     n = size(pool)
     group = obs.shape[0] // (2 * n)
     grouped = obs.reshape((2, n, group) + obs.shape[1:]).swapaxes(0, 1)
     keys = jax.random.split(key, n)
-    snapshots = pool.snapshots
-    if players is not None:
-        snapshots = jax.tree.map(lambda x: x[players], snapshots)
-    a = jax.vmap(act, in_axes=(0, 0, 0, None))(snapshots, grouped, keys, progress)
+    a = jax.vmap(act, in_axes=(0, 0, 0, None))(pool.snapshots, grouped, keys, progress)
     return a.swapaxes(0, 1).reshape(obs.shape[:2] + a.shape[-1:])

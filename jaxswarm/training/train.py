@@ -104,8 +104,6 @@ def make_collect(config: TrainConfig, env: PursuitEvasion, params: EnvParams, al
 
     def collect(ts: TrainState, key: chex.PRNGKey, progress: chex.Array, warm: chex.Array):
         learner_params = algo.policy_params(ts.algo)
-        halved = ts.env_steps < config.selfplay.initial_half_steps
-        players = opponents.groups(ts.opponents, halved)
 
         def env_step(carry, key):
             obs, env_state, last = carry
@@ -115,7 +113,7 @@ def make_collect(config: TrainConfig, env: PursuitEvasion, params: EnvParams, al
             a_random = algo.random_act(key_random, a_learner.shape[:-1])
             a_learner = jnp.where(warm, a_random, a_learner)
             a_opponent = opponents.actions(
-                algo.act, ts.opponents, obs_opponent, key_opponent, progress, players
+                algo.act, ts.opponents, obs_opponent, key_opponent, progress
             )
             actions = unsides(a_learner, a_opponent)
             next_obs, next_state, reward, done, info = venv.step(

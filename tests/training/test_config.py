@@ -42,11 +42,6 @@ def test_override_by_dotted_name():
         ({"env.advantage_range": -1.0}, "env.advantage_range"),
         ({"selfplay.exploring_starts": 1.5}, "selfplay.exploring_starts"),
         ({"selfplay.pool": 4}, "selfplay.pool must divide"),
-        ({"selfplay.initial_half_steps": -1}, "selfplay.initial_half_steps must be >= 0"),
-        (
-            {"selfplay.pool": 1, "selfplay.initial_half_steps": 64},
-            "selfplay.pool must be even with initial_half_steps > 0, got 1",
-        ),
         ({"select.candidates": -1}, "select.candidates"),
         ({"select.final_eval_episodes": 3}, "select.final_eval_episodes must be even"),
         ({"select.score": "max"}, "select.score must be one of"),

@@ -35,24 +35,3 @@ def test_snapshot_g_plays_group_g_of_each_side_assignment():
     a = opponents.actions(act, pool, obs, jax.random.key(0), jnp.float32(0.5))
     assert a.shape == (8, 3, 2)
     np.testing.assert_array_equal(a[:, 0, 0], [10, 10, 20, 20, 10, 10, 20, 20])
-
-
-def test_halved_the_first_groups_play_the_initial_policy_and_the_rest_the_latest():
-    pool = opponents.init({"w": jnp.zeros(())}, 4)
-    for env_steps in (100, 200):  # the second replacement writes slot 2
-        pool = opponents.update(pool, {"w": jnp.float32(env_steps)}, jnp.int32(env_steps), 100)
-    np.testing.assert_array_equal(opponents.groups(pool, jnp.bool_(True)), [0, 0, 2, 2])
-    np.testing.assert_array_equal(opponents.groups(pool, jnp.bool_(False)), [0, 1, 2, 3])
-
-
-def test_a_halved_pool_of_4_plays_as_a_pool_of_2_of_its_initial_and_latest():
-    """Spy acts as above: the same envs see the same snapshot values."""
-    act = lambda params, obs, key, progress: jnp.broadcast_to(params["w"], obs.shape[:-1] + (2,))
-    obs = jnp.zeros((16, 3, 5))
-    four = opponents.Pool({"w": jnp.array([10.0, 20.0, 30.0, 40.0])}, jnp.int32(2), jnp.int32(0))
-    two = opponents.Pool({"w": jnp.array([10.0, 30.0])}, jnp.int32(1), jnp.int32(0))
-    key, progress = jax.random.key(0), jnp.float32(0.5)
-    halved = opponents.actions(act, four, obs, key, progress, opponents.groups(four, True))
-    np.testing.assert_array_equal(halved, opponents.actions(act, two, obs, key, progress))
-    whole = opponents.actions(act, four, obs, key, progress, opponents.groups(four, False))
-    np.testing.assert_array_equal(whole, opponents.actions(act, four, obs, key, progress))
